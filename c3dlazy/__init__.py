@@ -1,0 +1,24 @@
+"""c3dlazy — lazy, memory-mapped, hardened reading of C3D motion-capture files.
+
+>>> import c3dlazy
+>>> with c3dlazy.open("trial.c3d") as f:          # doctest: +SKIP
+...     xyz = f.points[100:200]                   # reads only those frames
+"""
+
+from .errors import (C3DError, Diagnostic, InvalidDataError, InvalidHeaderError,
+                     InvalidParameterError, LimitExceededError, NotC3DError, Severity,
+                     TruncatedError)
+from .file import C3DFile, open
+from .header import Header, HeaderEvent
+from .layout import FrameLayout
+from .limits import Limits
+from .parameters import Group, Parameter, ParameterNotFound
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "open", "C3DFile", "Limits", "Header", "HeaderEvent", "FrameLayout", "Group", "Parameter",
+    "C3DError", "NotC3DError", "TruncatedError", "InvalidHeaderError", "InvalidParameterError",
+    "InvalidDataError", "LimitExceededError", "ParameterNotFound", "Diagnostic", "Severity",
+    "__version__",
+]

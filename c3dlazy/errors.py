@@ -1,0 +1,184 @@
+"""Exception hierarchy, diagnostic records and the one sink every stage reports to.
+
+The reading mode is chosen once (``strict`` or ``lenient``) and lives in the
+:class:`Diagnostics` sink, so every stage honours it the same way: a problem of
+severity ERROR raises in strict mode and is recorded (and recovered from) in
+lenient mode; WARN and INFO are always recorded, never raised.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+from typing import Any, Iterator
+
+__all__ = [
+    "C3DError",
+    "NotC3DError",
+    "TruncatedError",
+    "InvalidHeaderError",
+    "InvalidParameterError",
+    "InvalidDataError",
+    "LimitExceededError",
+    "Severity",
+    "Diagnostic",
+    "Diagnostics",
+]
+
+
+class C3DError(Exception):
+    """Root of every error c3dlazy raises.
+
+    ``code`` is one of the diagnostic codes of C3D-FORMAT.md 9.4, ``where`` names
+    the field (header word, ``GROUP:PARAM``) and ``offset`` the byte offset in the
+    file when one applies.
+    """
+
+    def __init__(self, message: str, *, code: str = "C3D_ERROR", where: str | None = None,
+                 offset: int | None = None) -> None:
+        self.code = code
+        self.where = where
+        self.offset = offset
+        parts = [message]
+        if where is not None:
+            parts.append(f"field {where}")
+        if offset is not None:
+            parts.append(f"byte offset {offset}")
+        text = parts[0] if len(parts) == 1 else f"{parts[0]} ({', '.join(parts[1:])})"
+        super().__init__(f"[{code}] {text}")
+
+
+class NotC3DError(C3DError):
+    """The bytes are not a C3D file at all (wrong key byte, too small)."""
+
+
+class TruncatedError(C3DError):
+    """The file ends before a structure it declares (or the source shrank)."""
+
+
+class InvalidHeaderError(C3DError):
+    """Block 1 holds values that cannot be used."""
+
+
+class InvalidParameterError(C3DError):
+    """The parameter section is damaged or a value cannot be interpreted."""
+
+
+class InvalidDataError(C3DError):
+    """The layout of the data section cannot be determined unambiguously."""
+
+
+class LimitExceededError(C3DError):
+    """A configured resource limit (:class:`c3dlazy.Limits`) would be exceeded."""
+
+
+class Severity(str, enum.Enum):
+    INFO = "info"
+    WARN = "warn"
+    ERROR = "error"
+
+    def __repr__(self) -> str:  # pragma: no cover - cosmetic
+        return f"Severity.{self.name}"
+
+
+@dataclass(frozen=True, slots=True)
+class Diagnostic:
+    """One problem found in a file and what the reader did about it."""
+
+    code: str
+    severity: Severity
+    where: str
+    raw: Any
+    chosen: Any
+    message: str
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "code": self.code,
+            "severity": self.severity.value,
+            "where": self.where,
+            "raw": _jsonable(self.raw),
+            "chosen": _jsonable(self.chosen),
+            "message": self.message,
+        }
+
+    def __str__(self) -> str:
+        return f"{self.severity.value.upper()} {self.code} at {self.where}: {self.message}"
+
+
+def _jsonable(value: Any) -> Any:
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    if isinstance(value, (bytes, bytearray)):
+        return value.hex()
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    return repr(value)
+
+
+MODES = ("strict", "lenient")
+
+
+class Diagnostics:
+    """Sink for diagnostics; knows the mode and raises for errors in strict mode."""
+
+    #: caps the number of stored records so a hostile file cannot grow the list
+    #: without bound (each record is still counted).
+    MAX_RECORDS = 10_000
+
+    def __init__(self, mode: str = "strict") -> None:
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, not {mode!r}")
+        self.mode = mode
+        self._records: list[Diagnostic] = []
+        self.dropped = 0
+
+    @property
+    def strict(self) -> bool:
+        return self.mode == "strict"
+
+    def report(self, code: str, where: str, message: str, *, raw: Any = None, chosen: Any = None,
+               severity: Severity = Severity.WARN, error: type[C3DError] | None = None,
+               offset: int | None = None) -> None:
+        """Record a problem; in strict mode raise ``error`` if the severity is ERROR.
+
+        ``error`` is the exception class raised in strict mode (default
+        :class:`C3DError`). In lenient mode an ERROR is recorded and the caller
+        carries on with the recovery it announced in ``chosen``.
+        """
+        if severity is Severity.ERROR and self.strict:
+            raise (error or C3DError)(message, code=code, where=where, offset=offset)
+        self.add(Diagnostic(code, severity, where, raw, chosen, message))
+
+    def fatal(self, code: str, where: str, message: str, *, error: type[C3DError] = C3DError,
+              offset: int | None = None, raw: Any = None) -> C3DError:
+        """Record an unrecoverable problem and return the exception to raise (both modes)."""
+        self.add(Diagnostic(code, Severity.ERROR, where, raw, None, message))
+        return error(message, code=code, where=where, offset=offset)
+
+    def add(self, record: Diagnostic) -> None:
+        if len(self._records) < self.MAX_RECORDS:
+            self._records.append(record)
+        else:
+            self.dropped += 1
+
+    def codes(self) -> list[str]:
+        return [d.code for d in self._records]
+
+    def __iter__(self) -> Iterator[Diagnostic]:
+        return iter(self._records)
+
+    def __len__(self) -> int:
+        return len(self._records)
+
+    def __getitem__(self, i: int) -> Diagnostic:
+        return self._records[i]
+
+    def __repr__(self) -> str:
+        counts: dict[str, int] = {}
+        for d in self._records:
+            counts[d.severity.value] = counts.get(d.severity.value, 0) + 1
+        inner = ", ".join(f"{k}={v}" for k, v in sorted(counts.items())) or "empty"
+        return f"<Diagnostics mode={self.mode} {inner}>"

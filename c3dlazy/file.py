@@ -1,0 +1,281 @@
+"""``c3dlazy.open`` and :class:`C3DFile`: wires source, header, index and layout.
+
+Opening reads block 1 and the parameter section only; frames are touched when
+an array is sliced or a chunk is streamed.
+"""
+
+from __future__ import annotations
+
+import os
+from types import MappingProxyType
+from typing import Any, Mapping
+
+import numpy as np
+
+from .errors import C3DError, Diagnostic, Diagnostics, LimitExceededError, Severity
+from .header import BLOCK, Header, read_header
+from .layout import FrameLayout, resolve_layout
+from .limits import Limits
+from .parameters import Group, Parameter, ParameterIndex, walk_records
+from .source import SourceLike, StreamSource, make_source
+from .unsigned import UnsignedEngine
+
+__all__ = ["open", "C3DFile"]
+
+_builtin_open = open
+
+
+def _read_parameters(source, header: Header, psh, fmt, sink: Diagnostics,
+                     limits: Limits) -> ParameterIndex:
+    if psh is None:
+        return ParameterIndex.empty(fmt, sink, limits)
+    base = psh.offset
+    max_blocks = min(255, limits.max_parameter_blocks)
+    hard = base + max_blocks * BLOCK
+    if isinstance(source, StreamSource):
+        source.ensure(hard)
+    avail = source.size if source.size is not None else source.available
+    hard = min(hard, avail)
+    data_limit = False
+    pb = header.parameter_block
+    if header.data_start > pb and (header.data_start - 1) * BLOCK < hard:
+        hard = (header.data_start - 1) * BLOCK
+        data_limit = True
+    soft = base + BLOCK * psh.block_count
+    if psh.block_count == 0:
+        sink.report("PARAM_SECTION_EMPTY", "parameter section byte 2",
+                    "the parameter section declares 0 blocks", raw=0, chosen="walk anyway",
+                    severity=Severity.INFO, offset=base + 2)
+    if header.data_start > pb and pb + psh.block_count > header.data_start:
+        sink.report("PARAM_BLOCK_COUNT_OVERLAPS_DATA", "parameter section byte 2",
+                    f"{psh.block_count} blocks from block {pb} overlap the data at block "
+                    f"{header.data_start}", raw=psh.block_count,
+                    chosen=header.data_start - pb, offset=base + 2)
+    section = source.read(base, hard - base, "parameter section")
+    walk = walk_records(section, base, hard, soft, fmt, sink, limits, data_start_limit=data_limit)
+    index = ParameterIndex(walk, section, base, fmt, sink, limits)
+    if walk.cut_at_data_start and not sink.strict:
+        # POINT:DATA_START may say the records really go further (C3D-FORMAT.md 3.12)
+        p = index.find("POINT:DATA_START")
+        if p is not None and p.type_code == 2 and p.flat().size:
+            pm = int(p.unsigned[0])
+            if pm > header.data_start:
+                hard2 = min(base + max_blocks * BLOCK, avail, (pm - 1) * BLOCK)
+                if hard2 > hard:
+                    sink.report("PARAM_REWALK", "parameter section",
+                                f"walk cut at the header data start (block {header.data_start}); "
+                                f"re-walking up to POINT:DATA_START block {pm}", raw=header.data_start,
+                                chosen=pm, severity=Severity.INFO)
+                    section = source.read(base, hard2 - base, "parameter section")
+                    walk = walk_records(section, base, hard2, soft, fmt, sink, limits)
+                    index = ParameterIndex(walk, section, base, fmt, sink, limits)
+    return index
+
+
+class C3DFile:
+    """An open C3D file. Use :func:`c3dlazy.open`; close it (or use ``with``)."""
+
+    def __init__(self, source, owns: bool, header: Header, fmt, index: ParameterIndex,
+                 layout: FrameLayout, interpretation: dict[str, Any], sink: Diagnostics,
+                 engine: UnsignedEngine, limits: Limits, name: str) -> None:
+        self._source = source
+        self._owns = owns
+        self.header = header
+        self._fmt = fmt
+        self._index = index
+        self.layout = layout
+        self._interp = interpretation
+        self._sink = sink
+        self._engine = engine
+        self.limits = limits
+        self.name = name
+        self._closed = False
+        self._cache: dict[str, Any] = {}
+
+    # -- context management -----------------------------------------------------------
+    def __enter__(self) -> "C3DFile":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            if self._owns:
+                self._source.close()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    # -- metadata -------------------------------------------------------------------------
+    @property
+    def mode(self) -> str:
+        return self._sink.mode
+
+    @property
+    def processor(self) -> str:
+        """``"intel"``, ``"dec"`` or ``"mips"``."""
+        return self._fmt.name
+
+    @property
+    def groups(self) -> Mapping[str, Group]:
+        return self._index.groups
+
+    @property
+    def parameters(self) -> Mapping[str, Parameter]:
+        return self._index.parameters
+
+    @property
+    def parameter_index(self) -> ParameterIndex:
+        return self._index
+
+    def __getitem__(self, key: str) -> Any:
+        """``f["POINT:RATE"]`` is ``f.parameters["POINT:RATE"].value``."""
+        return self._index.get(key).value
+
+    def __contains__(self, key: object) -> bool:
+        return key in self.parameters
+
+    @property
+    def diagnostics(self) -> list[Diagnostic]:
+        return list(self._sink)
+
+    @property
+    def interpretation(self) -> Mapping[str, Any]:
+        d = dict(self._interp)
+        d["unsigned"] = self.unsigned.is_unsigned
+        d["unsigned_evidence"] = [e.as_dict() for e in self._engine.evidence]
+        return MappingProxyType(d)
+
+    @property
+    def unsigned(self) -> UnsignedEngine:
+        """``is_unsigned`` and the ``evidence`` list of every signed/unsigned decision."""
+        return self._engine
+
+    # counts and rates the reader uses (the layout's resolved values)
+    @property
+    def point_count(self) -> int:
+        return self.layout.point_count
+
+    @property
+    def analog_channel_count(self) -> int:
+        return self.layout.analog_channel_count
+
+    @property
+    def analog_samples_per_frame(self) -> int:
+        return self.layout.analog_samples_per_frame
+
+    @property
+    def point_rate(self) -> float:
+        return self.layout.point_rate
+
+    @property
+    def analog_rate(self) -> float:
+        return self.layout.analog_rate
+
+    @property
+    def frame_count(self) -> int:
+        return self.layout.frame_count
+
+    @property
+    def first_frame(self) -> int:
+        return self.layout.first_frame
+
+    @property
+    def storage(self) -> str:
+        return self.layout.storage
+
+    def _labels(self, key: str, count: int, prefix: str) -> list[str]:
+        labels = self._index.strings(key)
+        where = key
+        if len(labels) < count:
+            missing = count - len(labels)
+            self._sink.report("LABELS_SHORT", where,
+                              f"{key} holds {len(labels)} labels for {count}; "
+                              f"synthesised {missing}", raw=len(labels), chosen=count)
+            labels = labels + [f"{prefix}{i + 1:03d}" for i in range(len(labels), count)]
+        return labels[:count]
+
+    @property
+    def point_labels(self) -> list[str]:
+        """``POINT:LABELS`` merged over ``LABELS2``...; the first P (synthesised if short)."""
+        if "point_labels" not in self._cache:
+            self._cache["point_labels"] = self._labels("POINT:LABELS", self.point_count, "P")
+        return list(self._cache["point_labels"])
+
+    @property
+    def analog_labels(self) -> list[str]:
+        if "analog_labels" not in self._cache:
+            self._cache["analog_labels"] = self._labels("ANALOG:LABELS",
+                                                        self.analog_channel_count, "A")
+        return list(self._cache["analog_labels"])
+
+    def __repr__(self) -> str:
+        state = "closed " if self._closed else ""
+        return (f"<{state}C3DFile {self.name!r} {self.processor}/{self.storage} "
+                f"frames={self.frame_count} points={self.point_count} "
+                f"analog={self.analog_channel_count}x{self.analog_samples_per_frame} "
+                f"rate={self.point_rate:g}Hz groups={len(self.groups)} "
+                f"params={len(self.parameters)} diagnostics={len(self._sink)}>")
+
+
+def open(source: SourceLike, mode: str = "strict", limits: Limits | None = None, *,
+         backend: str | None = None, unsigned: bool | None = None) -> C3DFile:
+    """Open a C3D file from a path, a bytes-like object or a binary file object.
+
+    Parameters
+    ----------
+    source:
+        ``str``/``os.PathLike`` path (memory-mapped by default), ``bytes``,
+        ``bytearray``, ``memoryview``, or a binary file object (seekable: read
+        with positioned reads; non-seekable: streamed).
+    mode:
+        ``"strict"`` raises :class:`C3DError` on anything the file does not
+        state unambiguously; ``"lenient"`` recovers and records every recovery
+        in :attr:`C3DFile.diagnostics`.
+    limits:
+        :class:`Limits`; defaults are safe for untrusted input.
+    backend:
+        ``None``/``"mmap"`` (paths), ``"pread"`` (files that may change while
+        open), ``"stream"`` (read forward only).
+    unsigned:
+        ``None`` detects unsigned files, ``True``/``False`` forces the reading.
+
+    Raises
+    ------
+    C3DError
+        (or a subclass) for every problem with the file's content; no other
+        exception type escapes for any input bytes.
+    """
+    limits = limits or Limits()
+    sink = Diagnostics(mode)
+    sink.MAX_RECORDS = limits.max_diagnostics
+    engine = UnsignedEngine(unsigned, sink)
+    name = os.fspath(source) if isinstance(source, (str, os.PathLike)) else \
+        getattr(source, "name", f"<{type(source).__name__}>")
+    src, owns = make_source(source, backend, max_stream_buffer=limits.max_stream_header_bytes)
+    try:
+        header, fmt, psh = read_header(src, sink)
+        index = _read_parameters(src, header, psh, fmt, sink, limits)
+        size = src.size
+        layout, interp = resolve_layout(header, index, fmt, size, sink, limits, engine)
+        return C3DFile(src, owns, header, fmt, index, layout, interp, sink, engine, limits,
+                       str(name))
+    except C3DError:
+        if owns:
+            src.close()
+        raise
+    except (MemoryError, RecursionError) as exc:
+        if owns:
+            src.close()
+        raise LimitExceededError(f"resource exhausted while opening: {type(exc).__name__}",
+                                 code="LIMIT_RESOURCES") from None
+    except (ValueError, IndexError, OverflowError, TypeError, ArithmeticError, KeyError) as exc:
+        if owns:
+            src.close()
+        # A bug, not a file problem: still surfaced as C3DError so callers can rely on
+        # the contract, with the original type in the message for the bug report.
+        raise C3DError(f"internal error while parsing: {type(exc).__name__}: {exc}",
+                       code="INTERNAL") from exc

@@ -1,0 +1,580 @@
+"""The frame layout: counts, storage, data start and frame count, cross-checked.
+
+Header words and parameters duplicate each other and both can be wrong; the
+file size is the arbiter (C3D-FORMAT.md 1.4, 5.2, 5.7, 6.3, 6.5). Every choice
+made here is recorded in the interpretation and every disagreement in the
+diagnostics. All arithmetic is in Python ints.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import Diagnostics, InvalidDataError, Severity, TruncatedError
+from .header import BLOCK, Header
+from .limits import Limits
+from .numbers import FORMATS, NumberFormat
+from .parameters import Parameter, ParameterIndex
+from .unsigned import UnsignedEngine
+
+__all__ = ["FrameLayout", "resolve_layout"]
+
+
+@dataclass(frozen=True)
+class FrameLayout:
+    """Where the frames are and how they are stored (all sizes in bytes, Python ints)."""
+
+    processor: str
+    storage: str                    # "int" | "float"
+    point_count: int                # P
+    analog_channel_count: int       # A
+    analog_samples_per_frame: int   # S
+    scale: float                    # signed scale used for integer points / residual units
+    data_start_block: int           # 0 when there is no usable data section
+    frame_count: int                # frames the reader exposes
+    declared_frame_count: int | None
+    first_frame: int
+    point_rate: float
+    analog_rate: float
+    analog_signed: bool             # False when ANALOG:FORMAT = UNSIGNED (integer samples)
+    file_size: int | None
+
+    @property
+    def word_bytes(self) -> int:
+        return 2 if self.storage == "int" else 4
+
+    @property
+    def analog_per_frame(self) -> int:
+        return self.analog_channel_count * self.analog_samples_per_frame
+
+    @property
+    def values_per_frame(self) -> int:
+        return 4 * self.point_count + self.analog_per_frame
+
+    @property
+    def frame_bytes(self) -> int:
+        return self.values_per_frame * self.word_bytes
+
+    @property
+    def data_offset(self) -> int:
+        return (self.data_start_block - 1) * BLOCK if self.data_start_block > 0 else 0
+
+    @property
+    def data_end(self) -> int:
+        return self.data_offset + self.frame_count * self.frame_bytes
+
+    @property
+    def number_format(self) -> NumberFormat:
+        return FORMATS[self.processor]
+
+    def frame_offset(self, i: int) -> int:
+        return self.data_offset + i * self.frame_bytes
+
+    def record_dtype(self) -> np.dtype:
+        """Structured dtype of one frame: ``points (P,4)`` and ``analog (S,A)`` as stored."""
+        fmt = self.number_format
+        if self.storage == "int":
+            word = fmt.int16
+        else:
+            word = fmt.float32          # DEC: raw <u4 patterns, converted on access
+        fields: list[tuple] = []
+        if self.point_count:
+            fields.append(("points", word, (self.point_count, 4)))
+        if self.analog_per_frame:
+            aword = word if self.storage == "float" or self.analog_signed else fmt.uint16
+            fields.append(("analog", aword, (self.analog_samples_per_frame,
+                                             self.analog_channel_count)))
+        return np.dtype(fields) if fields else np.dtype([])
+
+    def __repr__(self) -> str:
+        return (f"FrameLayout({self.processor}/{self.storage}, P={self.point_count}, "
+                f"A={self.analog_channel_count}x{self.analog_samples_per_frame}, "
+                f"frames={self.frame_count}, data_start={self.data_start_block}, "
+                f"frame_bytes={self.frame_bytes})")
+
+
+# -- scalar extraction ---------------------------------------------------------
+
+def _first_number(p: Parameter, sink: Diagnostics) -> float | None:
+    if p.type_code == -1:
+        sink.report("PARAM_TYPE_UNEXPECTED", p.key, f"{p.key} is char where a number is expected",
+                    raw=p.type, chosen="ignored")
+        return None
+    flat = p.flat()
+    if flat.size == 0:
+        sink.report("PARAM_VALUE_INVALID", p.key, f"{p.key} is empty", raw=list(p.dims),
+                    chosen="ignored")
+        return None
+    return float(flat[0])
+
+
+def _count(index: ParameterIndex, key: str, engine: UnsignedEngine, sink: Diagnostics,
+           *, word: int = 0) -> tuple[int | None, Parameter | None]:
+    """A non-negative count or index from a parameter (first element)."""
+    p = index.find(key)
+    if p is None:
+        return None, None
+    if p.type_code == -1:
+        sink.report("PARAM_TYPE_UNEXPECTED", p.key, f"{p.key} is char where a count is expected",
+                    raw="char", chosen="ignored")
+        return None, p
+    flat = p.flat()
+    if flat.size <= word:
+        sink.report("PARAM_VALUE_INVALID", p.key, f"{p.key} has {flat.size} elements",
+                    raw=list(p.dims), chosen="ignored")
+        return None, p
+    v = flat[word]
+    if p.type_code == 4:
+        fv = float(v)
+        if not math.isfinite(fv) or fv != int(fv) or fv < 0 or fv > 2 ** 53:
+            sink.report("PARAM_VALUE_INVALID", p.key, f"{p.key} = {fv} is not a count",
+                        raw=fv, chosen="ignored")
+            return None, p
+        return int(fv), p
+    bits = 8 if p.type_code == 1 else 16
+    return engine.count(p.key if word == 0 else f"{p.key}[{word}]", int(v), bits=bits), p
+
+
+def _real(index: ParameterIndex, key: str, sink: Diagnostics) -> float | None:
+    p = index.find(key)
+    if p is None:
+        return None
+    v = _first_number(p, sink)
+    if v is not None and not math.isfinite(v):
+        sink.report("PARAM_VALUE_INVALID", p.key, f"{p.key} = {v} is not finite", raw=v,
+                    chosen="ignored")
+        return None
+    return v
+
+
+# -- resolution ----------------------------------------------------------------
+
+@dataclass
+class _Ctx:
+    header: Header
+    index: ParameterIndex
+    size: int | None
+    sink: Diagnostics
+    engine: UnsignedEngine
+    limits: Limits
+    interp: dict[str, Any] = field(default_factory=dict)
+
+
+def _fits(size: int | None, d_block: int, fb: int, frames: int | None) -> tuple[bool, int]:
+    """Does ``frames`` fit from block ``d_block``, and how far is the implied size from ``size``."""
+    if size is None or frames is None or d_block < 1:
+        return True, 0
+    end = (d_block - 1) * BLOCK + frames * fb
+    return end <= size, abs(size - end)
+
+
+def _frame_candidates(c: _Ctx) -> tuple[dict[str, int], list[str], dict[str, Any]]:
+    """Every stated frame count (C3D-FORMAT.md 6.1) and the order to try them in."""
+    h, idx, sink, eng = c.header, c.index, c.sink, c.engine
+    cands: dict[str, int] = {}
+    info: dict[str, Any] = {}
+    long_p = idx.find("POINT:LONG_FRAMES")
+    if long_p is not None:
+        v = _first_number(long_p, sink)
+        if v is not None and math.isfinite(v) and v >= 0 and v == int(v):
+            cands["long"] = int(v)
+        elif v is not None:
+            sink.report("PARAM_VALUE_INVALID", long_p.key, f"POINT:LONG_FRAMES = {v} ignored",
+                        raw=v, chosen="ignored")
+    trial = _trial_range(c)
+    if trial is not None:
+        start, end = trial
+        info["trial"] = (start, end)
+        if end >= start:
+            cands["trial"] = end - start + 1
+        else:
+            sink.report("TRIAL_RANGE_INVALID", "TRIAL:ACTUAL_END_FIELD",
+                        f"TRIAL end {end} before start {start}; ignored", raw=(start, end),
+                        chosen="ignored")
+    frames_p = idx.find("POINT:FRAMES")
+    frames_real = False
+    if frames_p is not None and frames_p.type_code != -1 and frames_p.flat().size:
+        raw = float(frames_p.flat()[0])
+        if frames_p.type_code == 4:
+            frames_real = True
+            if math.isfinite(raw) and raw >= 0 and raw == int(raw):
+                cands["frames"] = int(raw)
+            else:
+                sink.report("PARAM_VALUE_INVALID", frames_p.key, f"POINT:FRAMES = {raw} ignored",
+                            raw=raw, chosen="ignored")
+        else:
+            bits = 8 if frames_p.type_code == 1 else 16
+            signed = int(raw)
+            saturated = bits == 16 and signed == -1
+            if saturated and ("long" in cands or "trial" in cands):
+                info["frames_saturated"] = True
+            elif saturated and h.last_frame == 65535:
+                info["frames_saturated"] = True      # "look elsewhere": the file size decides
+            else:
+                cands["frames"] = eng.count(frames_p.key, signed, bits=bits)
+    if h.last_frame >= h.first_frame and (h.last_frame or h.first_frame):
+        cands["header"] = h.last_frame - h.first_frame + 1
+    order = ["long"]
+    if frames_real:
+        order.append("frames")
+    if cands.get("trial", 0) > 65535:
+        order.append("trial")
+    order += ["frames", "trial", "header"]
+    seen: list[str] = []
+    for k in order:
+        if k in cands and k not in seen:
+            seen.append(k)
+    return cands, seen, info
+
+
+def _trial_range(c: _Ctx) -> tuple[int, int] | None:
+    idx = c.index
+    ps = idx.find("TRIAL:ACTUAL_START_FIELD")
+    pe = idx.find("TRIAL:ACTUAL_END_FIELD")
+    if ps is None or pe is None:
+        return None
+    out = []
+    for p in (ps, pe):
+        if p.type_code not in (1, 2, 4):
+            return None
+        flat = p.flat()
+        if flat.size < 2:
+            c.sink.report("TRIAL_RANGE_INVALID", p.key, f"{p.key} has {flat.size} words, needs 2",
+                          raw=list(p.dims), chosen="ignored")
+            return None
+        if p.type_code == 4:
+            w = [float(x) for x in flat[:2]]
+            if not all(math.isfinite(x) and x >= 0 and x == int(x) for x in w):
+                return None
+            lo, hi = int(w[0]), int(w[1])
+        else:
+            bits = 8 if p.type_code == 1 else 16
+            lo = c.engine.count(f"{p.key}[0]", int(flat[0]), bits=bits,
+                                rule="TRIAL words are defined unsigned")
+            hi = c.engine.count(f"{p.key}[1]", int(flat[1]), bits=bits,
+                                rule="TRIAL words are defined unsigned")
+        out.append(lo + 65536 * hi)
+    return out[0], out[1]
+
+
+def _data_start(c: _Ctx, pb: int, params_end: int, fb: int,
+                frames: int | None) -> tuple[int, str, dict[str, Any]]:
+    """C3D-FORMAT.md 1.4: choose between header word 9 and POINT:DATA_START."""
+    h, size, sink = c.header, c.size, c.sink
+    cands: dict[str, int] = {}
+    if h.data_start:
+        cands["header"] = h.data_start
+    pm, _ = _count(c.index, "POINT:DATA_START", c.engine, sink)
+    if pm is not None:
+        cands["parameter"] = pm
+
+    def plausible(d: int) -> bool:
+        if d < 2 or d == pb:
+            return False
+        if d > pb and params_end > (d - 1) * BLOCK:
+            return False
+        if size is not None:
+            start = (d - 1) * BLOCK
+            if start > size or (start == size and fb and (frames or 0) > 0):
+                return False
+        return True
+
+    ok = {k: v for k, v in cands.items() if plausible(v)}
+    info = {"candidates": dict(cands), "plausible": sorted(ok)}
+    if len(set(cands.values())) > 1:
+        chosen_key = None
+        if len(ok) == 1:
+            chosen_key = next(iter(ok))
+        elif len(ok) == 2:
+            if ok["header"] == ok["parameter"]:
+                chosen_key = "parameter"
+            else:
+                scored = {k: _fits(size, v, fb, frames) for k, v in ok.items()}
+                ranked = sorted(ok, key=lambda k: (not scored[k][0], scored[k][1],
+                                                   0 if k == "parameter" else 1))
+                chosen_key = ranked[0]
+        if chosen_key is not None:
+            sink.report("DATA_START_CONFLICT", "header word 9 / POINT:DATA_START",
+                        f"header says block {cands.get('header')}, POINT:DATA_START says "
+                        f"{cands.get('parameter')}; using {ok[chosen_key]} ({chosen_key})",
+                        raw=cands, chosen=ok[chosen_key])
+            return ok[chosen_key], chosen_key, info
+    elif ok:
+        k = "parameter" if "parameter" in ok else "header"
+        return ok[k], k, info
+    # nothing plausible
+    if fb == 0 and not cands:
+        return 0, "none", info
+    after = -(-params_end // BLOCK) + 1 if params_end else pb + 1
+    sink.report("DATA_START_INVALID", "header word 9 / POINT:DATA_START",
+                f"no plausible data start among {cands}", raw=cands,
+                chosen=f"block {after} (first block after the parameters)" if fb else "no data",
+                severity=Severity.ERROR, error=InvalidDataError, offset=16)
+    if fb and size is not None and (after - 1) * BLOCK <= size:
+        return after, "after parameters", info
+    return 0, "none", info
+
+
+def _choose_by_fit(c: _Ctx, code: str, where: str, options: dict[str, tuple], d_block: int,
+                   frames: int | None, describe: str) -> str:
+    """Pick among layout options ``name -> (P, AS, w)`` by the declared frames' fit."""
+    scored = {}
+    for name, (p, a_s, w) in options.items():
+        fb = (4 * p + a_s) * w
+        scored[name] = _fits(c.size, d_block, fb, frames)
+    ranked = sorted(options, key=lambda k: (not scored[k][0], scored[k][1]))
+    best = ranked[0]
+    decisive = c.size is not None and frames is not None and scored[best][0] and (
+        len(ranked) == 1 or scored[ranked[1]] != scored[best]) and scored[best][1] < BLOCK + max(
+        (4 * options[best][0] + options[best][1]) * options[best][2], 1)
+    c.sink.report(code, where, f"{describe}; the file size selects {best} {options[best]}"
+                  if decisive else f"{describe}; the file size cannot decide, using {best}",
+                  raw={k: v for k, v in options.items()}, chosen=best,
+                  severity=Severity.WARN if decisive else Severity.ERROR, error=InvalidDataError)
+    return best
+
+
+def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, size: int | None,
+                   sink: Diagnostics, limits: Limits, engine: UnsignedEngine,
+                   ) -> tuple[FrameLayout, dict[str, Any]]:
+    """Resolve every quantity the data decode needs; return the layout and the decisions."""
+    c = _Ctx(header, index, size, sink, engine, limits)
+    interp = c.interp
+    h = header
+    pb = h.parameter_block
+    params_end = index.walk.end if index.walk.records else 0
+
+    # -- points ----------------------------------------------------------------
+    p_par, _ = _count(index, "POINT:USED", engine, sink)
+    P = p_par if p_par is not None else h.point_count
+    points_conflict = p_par is not None and p_par != h.point_count
+
+    # -- storage and scale -------------------------------------------------------
+    ps = _real(index, "POINT:SCALE", sink)
+    hs = h.scale if math.isfinite(h.scale) else None
+    scale = ps if ps is not None else hs
+    scale_source = "POINT:SCALE" if ps is not None else "header"
+    if ps is not None and hs is not None and ps != 0 and hs != 0 and abs(abs(ps) - abs(hs)) > \
+            1e-6 * max(abs(ps), abs(hs)) and (ps > 0) == (hs > 0):
+        sink.report("SCALE_CONFLICT", "header words 7-8 / POINT:SCALE",
+                    f"header scale {hs:g} differs from POINT:SCALE {ps:g}; using POINT:SCALE",
+                    raw={"header": hs, "POINT:SCALE": ps}, chosen=ps)
+        interp["header_scale"] = hs
+    storage_ambiguous = (ps is not None and hs is not None and ps != 0 and hs != 0
+                         and (ps > 0) != (hs > 0)) or scale is None or scale == 0
+    storage = "float" if (scale is not None and scale < 0) else "int"
+
+    # -- analog --------------------------------------------------------------------
+    a_par, _ = _count(index, "ANALOG:USED", engine, sink)
+    w3, w10 = h.analog_per_frame, h.analog_samples_per_frame
+    point_rate_par = _real(index, "POINT:RATE", sink)
+    point_rate = point_rate_par if point_rate_par and point_rate_par > 0 else h.frame_rate
+    if not (math.isfinite(point_rate) and point_rate > 0):
+        if P or w3:
+            sink.report("RATE_INVALID", "POINT:RATE / header words 11-12",
+                        f"no usable point rate (parameter {point_rate_par}, header "
+                        f"{h.frame_rate}); times are unavailable", raw=h.frame_rate, chosen=0.0)
+        point_rate = 0.0
+    analog_rate_par = _real(index, "ANALOG:RATE", sink)
+    analog_options: dict[str, tuple[int, int]] = {}
+    if a_par is None:
+        if w3 == 0:
+            A, S = 0, w10
+        elif w10 > 0 and w3 % w10 == 0:
+            A, S = w3 // w10, w10
+            sink.report("ANALOG_CONFLICT", "ANALOG:USED", f"ANALOG:USED missing; A = word 3 / "
+                        f"word 10 = {A}", raw=None, chosen=A)
+        else:
+            A, S = 0, w10
+            sink.report("ANALOG_CONFLICT", "header word 3",
+                        f"{w3} analog values per frame but no ANALOG:USED and word 10 = {w10}",
+                        raw=w3, chosen=0, severity=Severity.ERROR, error=InvalidDataError)
+    else:
+        A = a_par
+        if A == 0:
+            S = w10
+            if w3:
+                analog_options = {"parameters": (0, w10), "header": (w3 // w10 if w10 and w3 % w10 == 0 else w3, w10 if w10 and w3 % w10 == 0 else 1)}
+        elif w10 > 0 and w3 == A * w10:
+            S = w10
+        else:
+            options: dict[str, tuple[int, int]] = {}
+            if w10 > 0:
+                options["word 10"] = (A, w10)
+            if w3 and w3 % A == 0:
+                options["word 3 / A"] = (A, w3 // A)
+            if analog_rate_par and point_rate > 0:
+                ratio = analog_rate_par / point_rate
+                if abs(ratio - round(ratio)) < 1e-3 and round(ratio) > 0:
+                    options["ANALOG:RATE / POINT:RATE"] = (A, int(round(ratio)))
+            if not options:
+                options["one sample"] = (A, 1)
+            dedup: dict[str, tuple[int, int]] = {}
+            for k, v in options.items():
+                if v not in dedup.values():
+                    dedup[k] = v
+            if len(dedup) == 1:
+                S = next(iter(dedup.values()))[1]
+                if w3 != A * S:
+                    sink.report("ANALOG_CONFLICT", "header words 3/10",
+                                f"word 3 = {w3}, word 10 = {w10}, ANALOG:USED = {A}; using S = {S}",
+                                raw=(w3, w10), chosen=S)
+            else:
+                analog_options = dedup
+                S = next(iter(dedup.values()))[1]
+
+    for name, value, cap in (("points", P, limits.max_points),
+                             ("analog channels", A, limits.max_analog_channels),
+                             ("analog samples per frame", S, limits.max_analog_samples_per_frame)):
+        if value > cap:
+            from .errors import LimitExceededError
+            raise LimitExceededError(f"{value} {name} exceed the limit of {cap}",
+                                     code="LIMIT_COUNTS", where=name)
+
+    # -- frames and data start (first pass with the preliminary layout) ------------
+    cands, order, finfo = _frame_candidates(c)
+    declared = cands[order[0]] if order else None
+    w = 2 if storage == "int" else 4
+    fb = (4 * P + A * S) * w
+    d_block, d_source, d_info = _data_start(c, pb, params_end, fb, declared)
+
+    # -- conflicts the file size must settle ---------------------------------------
+    if points_conflict:
+        best = _choose_by_fit(c, "POINTS_CONFLICT", "header word 2 / POINT:USED",
+                              {"POINT:USED": (p_par, A * S, w), "header": (h.point_count, A * S, w)},
+                              d_block, declared,
+                              f"POINT:USED = {p_par} but header word 2 = {h.point_count}")
+        P = p_par if best == "POINT:USED" else h.point_count
+        interp["points_source"] = best
+    if analog_options:
+        opts = {k: (P, a * s, w) for k, (a, s) in analog_options.items()}
+        best = _choose_by_fit(c, "ANALOG_CONFLICT", "ANALOG:USED / header words 3, 10", opts,
+                              d_block, declared,
+                              f"ANALOG:USED = {A}, word 3 = {w3}, word 10 = {w10} disagree")
+        A, S = analog_options[best]
+        interp["analog_source"] = best
+    if storage_ambiguous and (P or A * S):
+        opts = {"int": (P, A * S, 2), "float": (P, A * S, 4)}
+        best = _choose_by_fit(c, "FORMAT_AMBIGUOUS", "header words 7-8 / POINT:SCALE", opts,
+                              d_block, declared,
+                              f"scale header {hs} / POINT:SCALE {ps} does not give the storage")
+        storage = best
+        if scale is None or scale == 0 or (scale < 0) != (storage == "float"):
+            scale = -1.0 if storage == "float" else 1.0
+        interp["storage_source"] = "file size"
+    else:
+        interp["storage_source"] = scale_source
+    w = 2 if storage == "int" else 4
+    fb = (4 * P + A * S) * w
+    if storage == "int" and P and (scale is None or scale == 0):
+        scale = 1.0
+    if scale is None:
+        scale = -1.0
+
+    # -- frame count (C3D-FORMAT.md 6.3) ---------------------------------------------
+    if d_block:
+        start = (d_block - 1) * BLOCK
+        cap = (size - start) // fb if (fb and size is not None and size >= start) else None
+        if fb and size is not None and size < start:
+            cap = 0
+    else:
+        cap = 0 if fb else None
+    frame_source = None
+    F = 0
+    if fb == 0 or cap is None:
+        if order:
+            frame_source = order[0]
+            F = cands[frame_source]
+        elif finfo.get("frames_saturated"):
+            F, frame_source = 65535, "saturated POINT:FRAMES"
+    else:
+        fitting = [k for k in order if cands[k] <= cap]
+        if order and cands[order[0]] > cap:
+            sink.report("FRAMES_EXCEEDS_FILE", f"frame count ({order[0]})",
+                        f"{order[0]} declares {cands[order[0]]} frames but only {cap} fit the file; "
+                        f"candidates {cands}", raw=cands, chosen=cands[fitting[0]] if fitting else cap,
+                        severity=Severity.WARN if fitting else Severity.INFO)
+        if fitting:
+            frame_source = fitting[0]
+            F = cands[frame_source]
+        elif finfo.get("frames_saturated") and not order:
+            F, frame_source = cap, "file size (POINT:FRAMES saturated)"
+            sink.report("FRAMES_SATURATED", "POINT:FRAMES",
+                        f"POINT:FRAMES = -1 (saturated) with header last frame 65535; the file "
+                        f"holds {cap} frames", raw=-1, chosen=cap, severity=Severity.INFO)
+        elif order:
+            sink.report("TRUNCATED", "data section",
+                        f"the file holds {cap} whole frames; the smallest declared count is "
+                        f"{min(cands.values())}", raw=cands, chosen=cap, severity=Severity.ERROR,
+                        error=TruncatedError, offset=(d_block - 1) * BLOCK + cap * fb)
+            F, frame_source = cap, "file size (truncated)"
+        else:
+            F, frame_source = cap, "file size"
+            if cap:
+                sink.report("FRAMES_FROM_SIZE", "frame count",
+                            f"no frame count stated; {cap} frames fit the file", raw=None,
+                            chosen=cap, severity=Severity.INFO)
+    if len(set(cands.values())) > 1:
+        sink.report("FRAMES_CONFLICT", "frame count", f"frame counts disagree: {cands}; using "
+                    f"{F} ({frame_source})", raw=cands, chosen=F, severity=Severity.INFO)
+    if size is not None and d_block and fb:
+        end = (d_block - 1) * BLOCK + F * fb
+        if size > end:
+            sink.report("TRAILING_BYTES", "end of file",
+                        f"{size - end} bytes after the last frame", raw=size - end,
+                        chosen="ignored", severity=Severity.INFO, offset=end)
+
+    first = h.first_frame
+    if "trial" in finfo:
+        first = finfo["trial"][0]
+    # -- rates ---------------------------------------------------------------------
+    analog_rate = 0.0
+    if analog_rate_par and analog_rate_par > 0:
+        analog_rate = analog_rate_par
+        if point_rate > 0 and S and abs(analog_rate_par - point_rate * S) > 1e-3 * analog_rate_par:
+            sink.report("ANALOG_RATE_NONINTEGER", "ANALOG:RATE",
+                        f"ANALOG:RATE {analog_rate_par:g} is not POINT:RATE x S = "
+                        f"{point_rate * S:g}; the data hold {S} samples per frame",
+                        raw=analog_rate_par, chosen=analog_rate_par, severity=Severity.INFO)
+    elif A:
+        analog_rate = point_rate * S
+
+    # -- analog format ---------------------------------------------------------------
+    analog_signed = True
+    fmt_p = index.find("ANALOG:FORMAT")
+    if fmt_p is not None and fmt_p.type_code == -1:
+        text = "".join(fmt_p.strings).strip().upper()
+        if text == "UNSIGNED":
+            analog_signed = False
+        elif text not in ("SIGNED", ""):
+            sink.report("PARAM_VALUE_INVALID", "ANALOG:FORMAT",
+                        f"ANALOG:FORMAT {text!r} is neither SIGNED nor UNSIGNED; using SIGNED",
+                        raw=text, chosen="SIGNED")
+    if engine.override is True:
+        analog_signed = False
+
+    interp.update({
+        "processor": fmt.name,
+        "storage": storage,
+        "scale": scale,
+        "scale_source": scale_source,
+        "data_start": d_block,
+        "data_start_source": d_source,
+        "data_start_candidates": d_info["candidates"],
+        "frame_count": F,
+        "frame_count_source": frame_source,
+        "frame_count_candidates": cands,
+        "frame_count_cap": cap,
+        "analog_format": "signed" if analog_signed else "unsigned",
+    })
+    layout = FrameLayout(
+        processor=fmt.name, storage=storage, point_count=P, analog_channel_count=A,
+        analog_samples_per_frame=S, scale=float(scale), data_start_block=d_block,
+        frame_count=F, declared_frame_count=declared, first_frame=first,
+        point_rate=float(point_rate), analog_rate=float(analog_rate),
+        analog_signed=analog_signed, file_size=size)
+    return layout, interp

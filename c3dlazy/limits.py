@@ -1,0 +1,56 @@
+"""Every resource cap of the reader, in one place.
+
+All caps apply in both modes. Counts read from a file are additionally bounded
+by the bytes that exist, so most caps only matter for adversarial inputs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["Limits"]
+
+MiB = 1024 * 1024
+
+
+@dataclass(frozen=True, slots=True)
+class Limits:
+    """Resource limits, passed as ``c3dlazy.open(..., limits=Limits(...))``.
+
+    Attributes
+    ----------
+    max_parameter_records:
+        Records kept by the parameter walk (C3D-FORMAT.md 9.2 #16).
+    max_parameter_blocks:
+        Size of the parameter section in 512-byte blocks (the format maximum is 255).
+    max_dims:
+        Dimensions of one parameter (the specification allows 7; more is warned).
+    max_value_bytes:
+        Bytes any single parameter value may materialise when decoded.
+    max_points, max_analog_channels, max_analog_samples_per_frame:
+        Counts of the data layout.
+    max_read_bytes:
+        Bytes one array read (``f.points[a:b]``, ``np.asarray(f.analogs)``) may
+        materialise; larger requests must be sliced or streamed.
+    max_stream_header_bytes:
+        Bytes buffered from a non-seekable stream before the data section starts.
+    max_diagnostics:
+        Diagnostic records stored (further ones are counted, not stored).
+    """
+
+    max_parameter_records: int = 65_536
+    max_parameter_blocks: int = 255
+    max_dims: int = 16
+    max_value_bytes: int = 16 * MiB
+    max_points: int = 65_535
+    max_analog_channels: int = 65_535
+    max_analog_samples_per_frame: int = 65_535
+    max_read_bytes: int = 1024 * MiB
+    max_stream_header_bytes: int = 64 * MiB
+    max_diagnostics: int = 10_000
+
+    def __post_init__(self) -> None:
+        for name in self.__dataclass_fields__:
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                raise ValueError(f"Limits.{name} must be a non-negative int, not {value!r}")

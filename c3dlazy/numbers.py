@@ -1,0 +1,174 @@
+"""Processor number formats: the only module that knows byte order and VAX reals.
+
+Intel: little-endian integers, IEEE little-endian reals.
+DEC:   little-endian integers, VAX F-floating reals (C3D-FORMAT.md 4.2).
+MIPS:  big-endian integers, IEEE big-endian reals.
+
+VAX F layout, as the two little-endian 16-bit words ``w0 w1`` of a value:
+``u = w0 << 16 | w1`` has sign bit 31, exponent bits 30..23 (excess 128) and a
+23-bit fraction with a hidden bit. Its IEEE equivalent is the same pattern with
+the exponent lowered by 2 (``u - 0x01000000``) whenever that exponent stays
+>= 1; exponents 1 and 2 become IEEE subnormals and exponent 0 is zero (sign 0)
+or the "reserved operand" (sign 1), which has no IEEE value.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "NumberFormat",
+    "INTEL",
+    "DEC",
+    "MIPS",
+    "FORMATS",
+    "PROCESSOR_CODES",
+    "vax_to_ieee",
+    "ieee_to_vax",
+    "VaxReservedOperand",
+]
+
+PROCESSOR_CODES = {84: "intel", 85: "dec", 86: "mips"}
+
+
+class VaxReservedOperand(ValueError):
+    """A VAX F reserved operand (exponent 0, sign 1) where a number is required."""
+
+
+def _rotate16(x: np.ndarray) -> np.ndarray:
+    return (x << np.uint32(16)) | (x >> np.uint32(16))
+
+
+def vax_to_ieee(raw: np.ndarray | bytes | memoryview) -> tuple[np.ndarray, int]:
+    """Convert VAX F reals to IEEE float32, vectorised.
+
+    ``raw`` is any buffer of 4-byte VAX values (or a ``uint32`` array read as
+    little-endian). Returns ``(values, n_reserved)``: reserved operands become
+    NaN and are counted so the caller can report them. Exact for every value
+    (exponents 1-2 go through float64 to the IEEE subnormal range).
+    """
+    if isinstance(raw, np.ndarray) and raw.dtype == np.dtype("<u4"):
+        x = raw
+    else:
+        x = np.frombuffer(raw, dtype="<u4") if not isinstance(raw, np.ndarray) else \
+            np.ascontiguousarray(raw).view("<u4")
+    u = _rotate16(x.astype(np.uint32, copy=False))
+    e = (u >> np.uint32(23)) & np.uint32(0xFF)
+    normal = e >= 3
+    bits = np.where(normal, u - np.uint32(0x01000000), np.uint32(0)).astype("<u4", copy=False)
+    result = bits.view("<f4")
+    n_reserved = 0
+    if not normal.all():
+        pos = np.flatnonzero(~normal)
+        uu = u.ravel()[pos]
+        ee = e.ravel()[pos].astype(np.float64)
+        sign = (uu >> np.uint32(31)).astype(bool)
+        frac = (uu & np.uint32(0x7FFFFF)).astype(np.float64)
+        vals = np.where(ee > 0, (1.0 + frac / 8388608.0) * np.exp2(ee - 129.0), 0.0)
+        vals = np.where(sign, -vals, vals)
+        reserved = (ee == 0) & sign
+        n_reserved = int(reserved.sum())
+        vals[reserved] = np.nan
+        vals[(ee == 0) & ~sign] = 0.0   # dirty zeros are zero, never -0.0
+        result.ravel()[pos] = vals.astype(np.float32)
+    return result, n_reserved
+
+
+def ieee_to_vax(values: np.ndarray) -> np.ndarray:
+    """Encode float32 values as VAX F; returns a ``<u4`` array to write as bytes.
+
+    Values too small for VAX F (|x| < 2**-128) become 0; NaN, infinities and
+    |x| >= 2**127 cannot be represented and raise ``ValueError``.
+    """
+    v = np.asarray(values, dtype=np.float32)
+    if not np.all(np.isfinite(v)):
+        raise ValueError("VAX F cannot represent NaN or infinity")
+    if np.any(np.abs(v) >= np.float32(2.0 ** 127)):
+        raise ValueError("VAX F cannot represent |x| >= 2**127")
+    bits = v.view(np.uint32).astype(np.uint32)
+    exp = (bits >> np.uint32(23)) & np.uint32(0xFF)
+    big = exp >= 1  # IEEE normal: VAX exponent = IEEE + 2 (always <= 255 here)
+    u = np.where(big, bits + np.uint32(0x01000000), np.uint32(0)).astype(np.uint32)
+    small = (~big) & ((bits & np.uint32(0x7FFFFFFF)) != 0)
+    if small.any():
+        # IEEE subnormals: exact as VAX exponents 1-2 when >= 2**-128, else flush to 0.
+        x = v[small].astype(np.float64)
+        mag = np.abs(x)
+        m, ex = np.frexp(mag)          # mag = m * 2**ex, 0.5 <= m < 1
+        e_vax = ex + 128
+        frac = np.round((m * 2.0 - 1.0) * 8388608.0).astype(np.int64)
+        carry = frac >= 8388608
+        frac = np.where(carry, 0, frac)
+        e_vax = np.where(carry, e_vax + 1, e_vax)
+        ok = e_vax >= 1
+        enc = (np.where(x < 0, 1, 0).astype(np.uint64) << np.uint64(31)) | \
+              (e_vax.astype(np.uint64) << np.uint64(23)) | frac.astype(np.uint64)
+        enc = np.where(ok, enc, 0).astype(np.uint32)
+        u[small] = enc
+    return _rotate16(u).astype("<u4")
+
+
+@dataclass(frozen=True)
+class NumberFormat:
+    """Byte order and real format of one processor type."""
+
+    name: str            # "intel" | "dec" | "mips"
+    code: int            # processor byte: 84 | 85 | 86
+    int16: np.dtype
+    uint16: np.dtype
+    float32: np.dtype    # storage dtype of reals; for DEC the raw ``<u4`` pattern
+
+    @property
+    def vax(self) -> bool:
+        return self.name == "dec"
+
+    @property
+    def byteorder(self) -> str:
+        return ">" if self.name == "mips" else "<"
+
+    # -- scalar readers (Python ints / floats) ---------------------------------
+    def u16(self, buf: bytes | memoryview, pos: int = 0) -> int:
+        b0, b1 = buf[pos], buf[pos + 1]
+        return (b0 << 8 | b1) if self.name == "mips" else (b1 << 8 | b0)
+
+    def i16(self, buf: bytes | memoryview, pos: int = 0) -> int:
+        v = self.u16(buf, pos)
+        return v - 0x10000 if v >= 0x8000 else v
+
+    def f32(self, buf: bytes | memoryview, pos: int = 0) -> float:
+        """One real as a Python float; raises :class:`VaxReservedOperand` for DEC reserved operands."""
+        vals, reserved = self.reals(bytes(buf[pos:pos + 4]))
+        if reserved:
+            raise VaxReservedOperand("VAX reserved operand")
+        return float(vals[0])
+
+    # -- array readers ---------------------------------------------------------
+    def ints(self, buf: bytes | memoryview) -> np.ndarray:
+        return np.frombuffer(buf, dtype=self.int16)
+
+    def reals(self, buf: bytes | memoryview | np.ndarray) -> tuple[np.ndarray, int]:
+        """Reals as native float32 plus the number of DEC reserved operands (NaN)."""
+        if self.vax:
+            return vax_to_ieee(buf)
+        arr = np.frombuffer(buf, dtype=self.float32) if not isinstance(buf, np.ndarray) else buf
+        return arr.astype(np.float32), 0
+
+    # -- writers ----------------------------------------------------------------
+    def encode_ints(self, values: np.ndarray) -> bytes:
+        return np.asarray(values).astype(self.int16).tobytes()
+
+    def encode_reals(self, values: np.ndarray) -> bytes:
+        if self.vax:
+            return ieee_to_vax(np.asarray(values, dtype=np.float32)).tobytes()
+        return np.asarray(values, dtype=np.float32).astype(self.float32).tobytes()
+
+    def __repr__(self) -> str:
+        return f"NumberFormat({self.name!r})"
+
+
+INTEL = NumberFormat("intel", 84, np.dtype("<i2"), np.dtype("<u2"), np.dtype("<f4"))
+DEC = NumberFormat("dec", 85, np.dtype("<i2"), np.dtype("<u2"), np.dtype("<u4"))
+MIPS = NumberFormat("mips", 86, np.dtype(">i2"), np.dtype(">u2"), np.dtype(">f4"))
+FORMATS = {"intel": INTEL, "dec": DEC, "mips": MIPS}

@@ -1,0 +1,751 @@
+"""The parameter section: one bounded forward walk, then lazily decoded values.
+
+:func:`walk_records` reads the section once and records where every group and
+parameter is (name, type, dims, data offset) without decoding values; the
+:class:`ParameterIndex` links parameters to groups (orphans, duplicates) and
+answers look-ups; :class:`Parameter` decodes its value on first access.
+
+The walk follows C3D-FORMAT.md 3.12: each step moves strictly forward and is
+bounded by ``hard`` (file size, 255 blocks, and the header's data start), so a
+hostile section cannot loop, recurse or allocate beyond its own size.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass, field
+from typing import Any, Iterator, Mapping
+
+import numpy as np
+
+from .errors import (C3DError, Diagnostics, InvalidParameterError, LimitExceededError, Severity)
+from .header import BLOCK
+from .limits import Limits
+from .numbers import NumberFormat
+
+__all__ = [
+    "RecordRef",
+    "WalkResult",
+    "walk_records",
+    "Group",
+    "Parameter",
+    "ParameterIndex",
+    "ParameterNotFound",
+    "TYPE_NAMES",
+]
+
+TYPE_NAMES = {-1: "char", 1: "byte", 2: "int", 4: "float"}
+_TYPE_SIZES = {-1: 1, 1: 1, 2: 2, 4: 4}
+
+
+class ParameterNotFound(C3DError, KeyError):
+    """Look-up of a group or parameter the file does not hold."""
+
+    def __str__(self) -> str:  # KeyError would repr() the message
+        return Exception.__str__(self)
+
+
+@dataclass(frozen=True, slots=True)
+class RecordRef:
+    """Where one record lies in the file; nothing decoded but its fixed fields."""
+
+    kind: str               # "group" | "parameter"
+    offset: int             # file offset of the record's first byte
+    name_raw: bytes
+    group_id: int           # always positive
+    locked: bool
+    type: int               # -1, 1, 2, 4 for parameters; 0 for groups
+    dims: tuple[int, ...]
+    data_offset: int        # file offset of the value bytes (groups: of the description)
+    data_size: int
+    desc_offset: int
+    desc_size: int
+
+    @property
+    def name(self) -> str:
+        return self.name_raw.decode("latin-1")
+
+    @property
+    def key(self) -> str:
+        return self.name.rstrip(" ").upper()
+
+
+@dataclass
+class WalkResult:
+    records: list[RecordRef]
+    start: int               # file offset of the first record
+    hard: int                # the byte limit the walk honoured
+    soft: int                # end of the declared block count
+    end: int                 # end of the last kept record
+    reason: str              # why the walk stopped
+    cut_at_data_start: bool  # the limit came from the header data start and cut a record
+
+
+def _int8(b: int) -> int:
+    return b - 256 if b >= 128 else b
+
+
+def _printable(name: bytes | memoryview) -> bool:
+    return all(0x20 <= c < 0x7F for c in name)
+
+
+def _has_control(name: bytes | memoryview) -> bool:
+    return any(c < 0x20 or c == 0x7F for c in name)
+
+
+def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFormat,
+                 sink: Diagnostics, limits: Limits, *, data_start_limit: bool = False) -> WalkResult:
+    """Walk the records of the parameter section (C3D-FORMAT.md 3.12).
+
+    ``section`` holds the file bytes ``[base, hard)``; ``base`` is the offset of
+    the section header, records start at ``base + 4``.
+    """
+    buf = section
+
+    def looks_like_record(p: int) -> bool:
+        rel = p - base
+        if p == hard:
+            return True                      # the section ends exactly here
+        if p + 2 > hard:
+            return False
+        n = _int8(buf[rel])
+        if n == 0:
+            return True
+        g = _int8(buf[rel + 1])
+        if g in (0, -128) or n == -128:
+            return g == 0                    # group id 0 also ends the chain
+        end = p + 2 + abs(n)
+        return end + 2 <= hard and _printable(buf[rel + 2:rel + 2 + abs(n)])
+
+    records: list[RecordRef] = []
+    pos = base + 4
+    reason = "end of section"
+    cut = False
+    last_end = pos
+
+    def bad(code: str, message: str, at: int, *, raw: Any = None, trunc: bool = False) -> None:
+        nonlocal cut
+        where = f"parameter record at byte {at}"
+        if trunc and data_start_limit:
+            cut = True
+        sink.report(code, where, message + "; the walk stops here", raw=raw,
+                    chosen="keep records read so far", severity=Severity.ERROR,
+                    error=InvalidParameterError, offset=at)
+
+    while True:
+        if len(records) >= limits.max_parameter_records:
+            sink.report("LIMIT_PARAMETER_RECORDS", f"byte {pos}",
+                        f"more than {limits.max_parameter_records} parameter records",
+                        raw=len(records), chosen="stop", severity=Severity.ERROR,
+                        error=LimitExceededError, offset=pos)
+            reason = "record limit"
+            break
+        if pos + 2 > hard:
+            reason = "end of section"
+            break
+        rel = pos - base
+        n = _int8(buf[rel])
+        g = _int8(buf[rel + 1])
+        if n == 0 or g == 0:
+            reason = "terminator"
+            break
+        if n == -128 or g == -128:
+            bad("RECORD_INVALID", f"name length {n} / group id {g} is -128", pos, raw=(n, g))
+            reason = "invalid record"
+            break
+        nlen = abs(n)
+        name_end = pos + 2 + nlen
+        if name_end + 2 > hard:
+            bad("RECORD_INVALID", f"record name of {nlen} bytes and its offset run past byte {hard}",
+                pos, raw=nlen, trunc=True)
+            reason = "cut record"
+            break
+        name = bytes(buf[rel + 2:rel + 2 + nlen])
+        if _has_control(name):
+            bad("RECORD_INVALID", f"record name {name!r} holds control bytes (not a record)", pos,
+                raw=name)
+            reason = "invalid record"
+            break
+        off_pos = name_end
+        off = fmt.i16(buf, off_pos - base)
+        body = off_pos + 2
+        locked = n < 0
+        if g < 0:
+            kind, gid, typ, dims = "group", -g, 0, ()
+            if body + 1 > hard:
+                # the description-length byte is missing at the very end of the section
+                data_off = data_end = body
+                desc_len = None
+            else:
+                data_off = data_end = body
+                desc_len = buf[body - base]
+            min_target = body
+        else:
+            kind, gid = "parameter", g
+            if body + 2 > hard:
+                bad("PARAM_DATA_TRUNCATED", "parameter type and dimension count run past the section",
+                    pos, trunc=True)
+                reason = "cut record"
+                break
+            typ = _int8(buf[body - base])
+            nd = buf[body + 1 - base]
+            if typ not in _TYPE_SIZES:
+                bad("RECORD_INVALID", f"parameter {name!r}: type code {typ} is not -1, 1, 2 or 4",
+                    pos, raw=typ)
+                reason = "invalid record"
+                break
+            if nd > limits.max_dims:
+                bad("RECORD_INVALID", f"parameter {name!r}: {nd} dimensions (limit {limits.max_dims})",
+                    pos, raw=nd)
+                reason = "invalid record"
+                break
+            if body + 2 + nd > hard:
+                bad("PARAM_DATA_TRUNCATED", f"parameter {name!r}: dimensions run past the section",
+                    pos, trunc=True)
+                reason = "cut record"
+                break
+            dims = tuple(buf[body + 2 - base:body + 2 + nd - base])
+            if nd > 7:
+                sink.report("PARAM_DIMS_OVER_7", f"parameter record at byte {pos}",
+                            f"parameter {name!r} has {nd} dimensions (the specification allows 7)",
+                            raw=nd, chosen=nd, offset=pos)
+            size = _TYPE_SIZES[typ] * math.prod(dims)
+            data_off = body + 2 + nd
+            data_end = data_off + size
+            if data_end > hard:
+                bad("PARAM_DATA_TRUNCATED",
+                    f"parameter {name!r}: {size} value bytes at {data_off} run past byte {hard}",
+                    pos, raw=size, trunc=True)
+                reason = "cut record"
+                break
+            desc_len = buf[data_end - base] if data_end + 1 <= hard else None
+            min_target = data_end
+
+        natural_end = None if desc_len is None else data_end + 1 + desc_len
+        if natural_end is not None and natural_end > hard:
+            natural_end = None
+        target = off_pos + off
+
+        desc_off, desc_size = data_end + 1, desc_len or 0
+        next_pos: int | None
+        if off == 0:
+            next_pos = None
+            if natural_end is None:
+                desc_off, desc_size = data_end, 0
+                sink.report("DESC_LENGTH_MISSING", f"parameter record at byte {pos}",
+                            f"last record {name!r}: description runs past the section; kept empty",
+                            raw=desc_len, chosen="", offset=data_end)
+        elif natural_end is not None and target == natural_end:
+            next_pos = target
+        elif off > 0 and min_target <= target <= hard and looks_like_record(target):
+            next_pos = target
+            if natural_end is None or target < natural_end:
+                # the description-length byte is missing or foreign: the offset skips
+                # only the data, so whatever lies between data end and target is text
+                desc_off, desc_size = min_target, target - min_target
+                sink.report("DESC_LENGTH_MISSING", f"parameter record at byte {pos}",
+                            f"record {name!r}: description length {desc_len} disagrees with the "
+                            f"offset; following the offset", raw=desc_len,
+                            chosen=desc_size, offset=data_end)
+        elif natural_end is not None and looks_like_record(natural_end):
+            next_pos = natural_end
+            swapped = int.from_bytes(buf[off_pos - base:off_pos - base + 2],
+                                     "big" if fmt.byteorder == "<" else "little", signed=True)
+            if off_pos + swapped == natural_end:
+                sink.report("OFFSET_BYTE_ORDER", f"parameter record at byte {pos}",
+                            f"record {name!r}: offset {off} is stored in the wrong byte order "
+                            f"({swapped}); following the computed end", raw=off,
+                            chosen=natural_end - off_pos, offset=off_pos)
+            else:
+                sink.report("OFFSET_FALLBACK", f"parameter record at byte {pos}",
+                            f"record {name!r}: offset {off} leads to byte {target}, which is not a "
+                            f"record; following the computed end {natural_end}", raw=off,
+                            chosen=natural_end - off_pos, offset=off_pos)
+        else:
+            records.append(RecordRef(kind, pos, name, gid, locked, typ, dims, data_off,
+                                     data_end - data_off, desc_off if natural_end else data_end,
+                                     desc_size if natural_end else 0))
+            last_end = data_end
+            bad("RECORD_INVALID", f"record {name!r}: neither its offset {off} nor its computed end "
+                "leads to a record", pos, raw=off)
+            reason = "unreconciled offset"
+            break
+
+        records.append(RecordRef(kind, pos, name, gid, locked, typ, dims, data_off,
+                                 data_end - data_off, desc_off, desc_size))
+        last_end = max(data_end, desc_off + desc_size)
+        if next_pos is None:
+            reason = "offset 0"
+            break
+        pos = next_pos  # always > pos: target > off_pos > pos
+
+    if last_end > soft:
+        sink.report("PARAM_BLOCK_COUNT_SHORT", "parameter section byte 2",
+                    f"records extend to byte {last_end}, past the {max(0, soft - base) // BLOCK} "
+                    f"declared blocks (ending at byte {soft})", raw=(soft - base) // BLOCK,
+                    chosen=f"walked to byte {last_end}", severity=Severity.INFO, offset=base + 2)
+    return WalkResult(records, base + 4, hard, soft, last_end, reason, cut)
+
+
+def _decode_text(raw: bytes, where: str, sink: Diagnostics | None) -> str:
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError:
+        if sink is not None:
+            sink.report("TEXT_LATIN1_FALLBACK", where, "text is not UTF-8; decoded as Latin-1",
+                        raw=raw[:64], chosen="latin-1", severity=Severity.INFO)
+        return raw.decode("latin-1")
+
+
+def _clean_string(raw: bytes) -> bytes:
+    # cut at the first NUL (garbage may follow it), then drop trailing blanks
+    return raw.split(b"\0", 1)[0].rstrip(b" ")
+
+
+class Parameter:
+    """One parameter record; its value is decoded on first access and cached.
+
+    ``value``: ``str`` (character, 0 or 1 dimension), ``list[str]`` (character
+    arrays, flat in the file's column-major order), a numpy scalar (numeric,
+    0 dimensions) or a numpy array of shape ``dims`` in Fortran order.
+    """
+
+    __slots__ = ("group", "_ref", "_index", "_value", "_decoded", "_description")
+
+    def __init__(self, group: str, ref: RecordRef, index: "ParameterIndex") -> None:
+        self.group = group
+        self._ref = ref
+        self._index = index
+        self._decoded = False
+        self._value: Any = None
+        self._description: str | None = None
+
+    # -- fixed fields --------------------------------------------------------
+    @property
+    def name(self) -> str:
+        return self._ref.name.rstrip(" ")
+
+    @property
+    def key(self) -> str:
+        return f"{self.group.upper()}:{self._ref.key}"
+
+    @property
+    def type(self) -> str:
+        return TYPE_NAMES[self._ref.type]
+
+    @property
+    def type_code(self) -> int:
+        return self._ref.type
+
+    @property
+    def dims(self) -> tuple[int, ...]:
+        return self._ref.dims
+
+    @property
+    def locked(self) -> bool:
+        return self._ref.locked
+
+    @property
+    def offset(self) -> int:
+        """File offset of the record's first byte."""
+        return self._ref.offset
+
+    @property
+    def data_offset(self) -> int:
+        """File offset of the value bytes."""
+        return self._ref.data_offset
+
+    @property
+    def record(self) -> RecordRef:
+        return self._ref
+
+    @property
+    def raw(self) -> bytes:
+        """The value bytes exactly as stored."""
+        return self._index._bytes(self._ref.data_offset, self._ref.data_size)
+
+    @property
+    def description(self) -> str:
+        if self._description is None:
+            raw = self._index._bytes(self._ref.desc_offset, self._ref.desc_size)
+            self._description = _decode_text(_clean_string(raw), self.key, self._index.sink)
+        return self._description
+
+    @property
+    def size(self) -> int:
+        """Number of elements (product of dims; 1 for a scalar)."""
+        return math.prod(self._ref.dims)
+
+    # -- values ----------------------------------------------------------------
+    @property
+    def value(self) -> Any:
+        if not self._decoded:
+            self._value = self._decode()
+            self._decoded = True
+        return self._value
+
+    def _decode(self) -> Any:
+        ref = self._ref
+        if ref.data_size > self._index.limits.max_value_bytes:
+            raise LimitExceededError(
+                f"value of {self.key} has {ref.data_size} bytes "
+                f"(limit {self._index.limits.max_value_bytes})", code="LIMIT_VALUE_BYTES",
+                where=self.key, offset=ref.data_offset)
+        raw = self.raw
+        if ref.type == -1:
+            strings = self._strings_from(raw)
+            return strings[0] if len(ref.dims) <= 1 else strings
+        arr = self._numeric_from(raw)
+        if not ref.dims:
+            return arr[0]
+        return arr.reshape(ref.dims, order="F")
+
+    def _numeric_from(self, raw: bytes) -> np.ndarray:
+        fmt = self._index.fmt
+        t = self._ref.type
+        if t == 1:
+            return np.frombuffer(raw, dtype=np.int8).copy()
+        if t == 2:
+            return np.frombuffer(raw, dtype=fmt.int16).astype(np.int16)
+        vals, reserved = fmt.reals(raw)
+        if reserved:
+            self._index.sink.report("DEC_RESERVED_OPERAND", self.key,
+                                    f"{reserved} VAX reserved operand(s) in a real parameter",
+                                    raw=reserved, chosen="nan", severity=Severity.ERROR,
+                                    error=InvalidParameterError, offset=self._ref.data_offset)
+        return vals
+
+    def _strings_from(self, raw: bytes) -> list[str]:
+        dims = self._ref.dims
+        width = dims[0] if dims else 1
+        count = math.prod(dims[1:]) if len(dims) > 1 else 1
+        sink = self._index.sink
+        if width == 0:
+            return [""] * count
+        return [_decode_text(_clean_string(raw[i * width:(i + 1) * width]), self.key, sink)
+                for i in range(count)]
+
+    @property
+    def strings(self) -> list[str]:
+        """Character values as a list (one string per element of ``dims[1:]``)."""
+        if self._ref.type != -1:
+            raise InvalidParameterError(f"{self.key} is {self.type}, not char",
+                                        code="PARAM_TYPE_UNEXPECTED", where=self.key,
+                                        offset=self._ref.offset)
+        v = self.value
+        return [v] if isinstance(v, str) else list(v)
+
+    @property
+    def unsigned(self) -> np.ndarray:
+        """Integer or byte values reinterpreted as unsigned (flat, storage order)."""
+        if self._ref.type not in (1, 2):
+            raise InvalidParameterError(f"{self.key} is {self.type}, not an integer type",
+                                        code="PARAM_TYPE_UNEXPECTED", where=self.key,
+                                        offset=self._ref.offset)
+        flat = np.asarray(self.value).reshape(-1, order="F")
+        return flat.view(np.uint8 if self._ref.type == 1 else np.uint16)
+
+    def flat(self) -> np.ndarray:
+        """Numeric values as a flat float64/int64 array in storage order (empty for char)."""
+        if self._ref.type == -1:
+            return np.zeros(0)
+        return np.asarray(self.value).reshape(-1, order="F")
+
+    def __repr__(self) -> str:
+        dims = "x".join(map(str, self.dims)) if self.dims else "scalar"
+        lock = " locked" if self.locked else ""
+        if self._decoded or self._ref.data_size <= 64:
+            try:
+                v = self.value
+                text = repr(v.tolist() if isinstance(v, np.ndarray) else v)
+            except C3DError as exc:  # strict-mode decode failure
+                text = f"<{exc.code}>"
+            if len(text) > 60:
+                text = text[:57] + "..."
+        else:
+            text = f"<{self._ref.data_size} bytes>"
+        return f"<Parameter {self.key} {self.type}[{dims}]{lock} = {text}>"
+
+
+class Group:
+    """A group record and the parameters linked to it (mapping NAME -> Parameter)."""
+
+    __slots__ = ("name", "id", "ids", "locked", "_desc_ref", "_index", "parameters", "synthetic")
+
+    def __init__(self, name: str, gid: int, locked: bool, desc_ref: RecordRef | None,
+                 index: "ParameterIndex", synthetic: bool = False) -> None:
+        self.name = name
+        self.id = gid
+        self.ids = [gid]
+        self.locked = locked
+        self._desc_ref = desc_ref
+        self._index = index
+        self.parameters: dict[str, Parameter] = {}
+        self.synthetic = synthetic
+
+    @property
+    def key(self) -> str:
+        return self.name.upper()
+
+    @property
+    def description(self) -> str:
+        if self._desc_ref is None:
+            return ""
+        raw = self._index._bytes(self._desc_ref.desc_offset, self._desc_ref.desc_size)
+        return _decode_text(_clean_string(raw), self.name, self._index.sink)
+
+    def __getitem__(self, name: str) -> Parameter:
+        try:
+            return self.parameters[name.upper().rstrip(" ")]
+        except KeyError:
+            raise ParameterNotFound(f"group {self.name} has no parameter {name!r}",
+                                    code="PARAM_NOT_FOUND", where=f"{self.name}:{name}") from None
+
+    def __contains__(self, name: object) -> bool:
+        return isinstance(name, str) and name.upper().rstrip(" ") in self.parameters
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.parameters)
+
+    def __len__(self) -> int:
+        return len(self.parameters)
+
+    def __repr__(self) -> str:
+        lock = " locked" if self.locked else ""
+        return f"<Group {self.name} id={self.id}{lock} ({len(self.parameters)} parameters)>"
+
+
+class _NameMap(Mapping):
+    """Case-insensitive, read-only mapping; lenient mode may fall back to six characters."""
+
+    def __init__(self, index: "ParameterIndex", kind: str) -> None:
+        self._index = index
+        self._kind = kind
+
+    def _data(self) -> dict:
+        return self._index._groups if self._kind == "groups" else self._index._params
+
+    def __getitem__(self, key: str):
+        if not isinstance(key, str):
+            raise ParameterNotFound(f"keys are strings, not {type(key).__name__}",
+                                    code="PARAM_NOT_FOUND", where=repr(key))
+        if self._kind == "groups":
+            return self._index.group(key)
+        return self._index.get(key)
+
+    def __contains__(self, key: object) -> bool:
+        if not isinstance(key, str):
+            return False
+        try:
+            self[key]
+        except ParameterNotFound:
+            return False
+        return True
+
+    def __iter__(self):
+        return iter(self._data())
+
+    def __len__(self) -> int:
+        return len(self._data())
+
+    def __repr__(self) -> str:
+        keys = list(self._data())
+        shown = ", ".join(keys[:8]) + (", ..." if len(keys) > 8 else "")
+        return f"<{self._kind}: {len(keys)} [{shown}]>"
+
+
+# POINT:FRAME (dynamic.C3D, standing.C3D) is deliberately not aliased: in standing.C3D it
+# holds 199 while 200 frames are stored; the header count is right (C3D-FORMAT.md 6.3).
+_ALIASES_PARAM = {("ANALOG", "OFFSETS"): "OFFSET"}
+_ALIASES_GROUP = {"FORCE_PLATEFORM": "FORCE_PLATFORM", "FORCE_PLATFORMS": "FORCE_PLATFORM"}
+
+
+class ParameterIndex:
+    """All groups and parameters of a file, linked and looked up per the specification."""
+
+    def __init__(self, walk: WalkResult, section: bytes, base: int, fmt: NumberFormat,
+                 sink: Diagnostics, limits: Limits) -> None:
+        self.walk = walk
+        self._section = section
+        self._base = base
+        self.fmt = fmt
+        self.sink = sink
+        self.limits = limits
+        self._groups: dict[str, Group] = {}
+        self._params: dict[str, Parameter] = {}
+        self.duplicates: list[Parameter] = []
+        self._reported: set[str] = set()
+        self._link()
+
+    @classmethod
+    def empty(cls, fmt: NumberFormat, sink: Diagnostics, limits: Limits) -> "ParameterIndex":
+        return cls(WalkResult([], 0, 0, 0, 0, "no parameter section", False), b"", 0, fmt, sink,
+                   limits)
+
+    def _bytes(self, offset: int, n: int) -> bytes:
+        rel = offset - self._base
+        return bytes(self._section[rel:rel + n])
+
+    def _link(self) -> None:
+        by_id: dict[int, Group] = {}
+        for ref in self.walk.records:
+            if ref.kind != "group":
+                continue
+            name = ref.name.rstrip(" ")
+            if ref.group_id in by_id:
+                self.sink.report("DUPLICATE_GROUP", f"group id {ref.group_id}",
+                                 f"group id {ref.group_id} defined again as {name!r}; keeping "
+                                 f"{by_id[ref.group_id].name!r}", raw=name,
+                                 chosen=by_id[ref.group_id].name, offset=ref.offset)
+                continue
+            key = name.upper()
+            if key in self._groups:
+                grp = self._groups[key]
+                grp.ids.append(ref.group_id)
+                self.sink.report("DUPLICATE_GROUP", name,
+                                 f"group name {name!r} used by ids {grp.ids}; their parameters "
+                                 f"are merged (last duplicate wins)", raw=grp.ids,
+                                 chosen=grp.id, offset=ref.offset)
+            else:
+                grp = Group(name, ref.group_id, ref.locked, ref, self)
+                self._groups[key] = grp
+            by_id[ref.group_id] = grp
+        for ref in self.walk.records:
+            if ref.kind != "parameter":
+                continue
+            grp = by_id.get(ref.group_id)
+            if grp is None:
+                synth = f"__GROUP_{ref.group_id}__"
+                grp = Group(synth, ref.group_id, False, None, self, synthetic=True)
+                by_id[ref.group_id] = grp
+                self._groups[synth] = grp
+                self.sink.report("ORPHAN_PARAM", f"group id {ref.group_id}",
+                                 f"parameters use group id {ref.group_id}, which no group record "
+                                 f"defines; kept in {synth}", raw=ref.group_id, chosen=synth,
+                                 offset=ref.offset)
+            p = Parameter(grp.name, ref, self)
+            pkey = ref.key
+            if pkey in grp.parameters:
+                old = grp.parameters[pkey]
+                self.duplicates.append(old)
+                self.sink.report("DUPLICATE_PARAM", p.key,
+                                 f"{p.key} appears again at byte {ref.offset}; the last one wins "
+                                 f"(earlier at byte {old.offset} kept in .duplicates)",
+                                 raw=old.offset, chosen=ref.offset, severity=Severity.INFO,
+                                 offset=ref.offset)
+            grp.parameters[pkey] = p
+            self._params[f"{grp.key}:{pkey}"] = p
+        odd = [r.name for r in self.walk.records if not re.fullmatch(r"[A-Za-z0-9_]+", r.name)]
+        if odd:
+            self.sink.report("NAME_CHARSET", "parameter section",
+                             f"{len(odd)} names use characters outside A-Z 0-9 _ (e.g. "
+                             f"{odd[0]!r}); accepted", raw=odd[:10], chosen="accepted",
+                             severity=Severity.INFO)
+
+    # -- look-ups -------------------------------------------------------------
+    def _report_once(self, code: str, where: str, message: str, raw: Any, chosen: Any) -> None:
+        tag = f"{code}:{where}"
+        if tag not in self._reported:
+            self._reported.add(tag)
+            self.sink.report(code, where, message, raw=raw, chosen=chosen, severity=Severity.INFO)
+
+    def group(self, name: str, *, aliases: bool = False) -> Group:
+        key = name.upper().rstrip(" ")
+        grp = self._groups.get(key)
+        if grp is not None:
+            return grp
+        if not self.sink.strict:
+            if aliases:
+                for alias, target in _ALIASES_GROUP.items():
+                    if target == key and alias in self._groups:
+                        self._report_once("NAME_ALIAS", name, f"group {alias} used as {key}",
+                                          alias, key)
+                        return self._groups[alias]
+            hits = [g for k, g in self._groups.items() if k[:6] == key[:6]]
+            if len(hits) == 1:
+                self._report_once("NAME_SIX_CHAR_FALLBACK", name,
+                                  f"no group {key}; using {hits[0].name} (same first six "
+                                  "characters)", key, hits[0].name)
+                return hits[0]
+        raise ParameterNotFound(f"no group {name!r}", code="PARAM_NOT_FOUND", where=name)
+
+    def get(self, key: str, *, aliases: bool = False) -> Parameter:
+        """Look up ``GROUP:PARAM`` (case-insensitive; lenient: six-character fallback)."""
+        gname, sep, pname = key.partition(":")
+        if not sep:
+            raise ParameterNotFound(f"parameter keys are 'GROUP:PARAM', not {key!r}",
+                                    code="PARAM_NOT_FOUND", where=key)
+        grp = self.group(gname, aliases=aliases)
+        pkey = pname.upper().rstrip(" ")
+        p = grp.parameters.get(pkey)
+        if p is not None:
+            return p
+        if not self.sink.strict:
+            if aliases:
+                for (ag, alias), target in _ALIASES_PARAM.items():
+                    if ag == grp.key and target == pkey and alias in grp.parameters:
+                        self._report_once("NAME_ALIAS", key, f"{ag}:{alias} used as {ag}:{pkey}",
+                                          alias, pkey)
+                        return grp.parameters[alias]
+            hits = [q for k, q in grp.parameters.items() if k[:6] == pkey[:6]]
+            if len(hits) == 1:
+                self._report_once("NAME_SIX_CHAR_FALLBACK", key,
+                                  f"no parameter {pkey}; using {hits[0].key} (same first six "
+                                  "characters)", pkey, hits[0].key)
+                return hits[0]
+        raise ParameterNotFound(f"no parameter {key!r}", code="PARAM_NOT_FOUND", where=key)
+
+    def find(self, key: str) -> Parameter | None:
+        """Like :meth:`get` with aliases, but ``None`` when absent (used by the layout)."""
+        try:
+            return self.get(key, aliases=True)
+        except ParameterNotFound:
+            return None
+
+    def continued(self, key: str) -> list[Parameter]:
+        """``NAME``, ``NAME2``, ``NAME3`` ... of a group in numeric order (C3D-FORMAT.md 8.1)."""
+        first = self.find(key)
+        if first is None:
+            return []
+        grp = self._groups.get(first.group.upper())
+        base = first._ref.key
+        out = [(1, first)]
+        if grp is not None:
+            pat = re.compile(re.escape(base) + r"([2-9]|[1-9][0-9]+)")
+            for k, q in grp.parameters.items():
+                m = pat.fullmatch(k)
+                if m:
+                    out.append((int(m.group(1)), q))
+        out.sort(key=lambda t: t[0])
+        return [q for _, q in out]
+
+    def strings(self, key: str) -> list[str]:
+        """Merged character list over ``KEY``, ``KEY2``, ... (empty if absent or not char)."""
+        out: list[str] = []
+        for p in self.continued(key):
+            if p.type_code == -1:
+                out.extend(p.strings)
+            else:
+                self.sink.report("PARAM_TYPE_UNEXPECTED", p.key, f"{p.key} is {p.type}, not char",
+                                 raw=p.type, chosen="ignored")
+        return out
+
+    def numbers(self, key: str) -> np.ndarray:
+        """Merged numeric values (float64, storage order) over ``KEY``, ``KEY2``, ..."""
+        parts = []
+        for p in self.continued(key):
+            if p.type_code == -1:
+                self.sink.report("PARAM_TYPE_UNEXPECTED", p.key, f"{p.key} is char, not numeric",
+                                 raw="char", chosen="ignored")
+                continue
+            parts.append(p.flat().astype(np.float64))
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    @property
+    def groups(self) -> Mapping[str, Group]:
+        return _NameMap(self, "groups")
+
+    @property
+    def parameters(self) -> Mapping[str, Parameter]:
+        return _NameMap(self, "parameters")

@@ -1,0 +1,383 @@
+"""Byte sources: the only code that touches files, buffers and streams.
+
+Every source offers the same small interface:
+
+``size``
+    bytes available (``None`` for a stream whose end has not been seen yet);
+``read(offset, n, what)``
+    exactly ``n`` bytes as ``bytes`` or :class:`TruncatedError`;
+``view(offset, n, what)``
+    the same range without copying where the backend allows (a ``memoryview``
+    on the mapping or buffer), else a fresh ``bytes``.
+
+Every access is bounds-checked against the real size *before* any page is
+touched, so a mapped file that shrinks after opening raises
+:class:`TruncatedError` instead of killing the process with SIGBUS (the check
+is one ``fstat`` per access: cheap next to the slice it guards).
+"""
+
+from __future__ import annotations
+
+import io
+import mmap
+import os
+from typing import BinaryIO, Protocol, Union
+
+from .errors import C3DError, TruncatedError
+
+__all__ = [
+    "ByteSource",
+    "MmapSource",
+    "BufferSource",
+    "FileSource",
+    "StreamSource",
+    "SourceLike",
+    "make_source",
+]
+
+SourceLike = Union[str, os.PathLike, bytes, bytearray, memoryview, BinaryIO]
+
+
+class ByteSource(Protocol):
+    kind: str
+    bytes_read: int
+
+    @property
+    def size(self) -> int | None: ...
+
+    def read(self, offset: int, n: int, what: str = "bytes") -> bytes: ...
+
+    def view(self, offset: int, n: int, what: str = "bytes") -> bytes | memoryview: ...
+
+    def close(self) -> None: ...
+
+
+def _check_range(offset: int, n: int, size: int, what: str) -> None:
+    if offset < 0 or n < 0:
+        raise TruncatedError(f"invalid range for {what}: offset {offset}, length {n}",
+                             code="TRUNCATED", where=what, offset=offset)
+    if offset + n > size:
+        raise TruncatedError(
+            f"{what} needs bytes {offset}..{offset + n} but the source holds {size}",
+            code="TRUNCATED", where=what, offset=offset)
+
+
+class BufferSource:
+    """An in-memory buffer (``bytes``, ``bytearray``, ``memoryview``); zero-copy views."""
+
+    kind = "buffer"
+
+    def __init__(self, data: bytes | bytearray | memoryview) -> None:
+        mv = memoryview(data)
+        if mv.ndim != 1 or mv.itemsize != 1:
+            mv = mv.cast("B")
+        self._mv = mv
+        self.bytes_read = 0
+
+    @property
+    def size(self) -> int:
+        return self._mv.nbytes
+
+    def view(self, offset: int, n: int, what: str = "bytes") -> memoryview:
+        _check_range(offset, n, self._mv.nbytes, what)
+        self.bytes_read += n
+        return self._mv[offset:offset + n]
+
+    def read(self, offset: int, n: int, what: str = "bytes") -> bytes:
+        return bytes(self.view(offset, n, what))
+
+    def close(self) -> None:
+        self._mv = memoryview(b"")
+
+    def __repr__(self) -> str:
+        return f"<BufferSource {self.size} bytes>"
+
+
+class MmapSource:
+    """A memory-mapped file (the default for paths)."""
+
+    kind = "mmap"
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        self.path = os.fspath(path)
+        self._fd = os.open(self.path, os.O_RDONLY | getattr(os, "O_BINARY", 0))
+        try:
+            self._size = os.fstat(self._fd).st_size
+            self._mm: mmap.mmap | None = (
+                mmap.mmap(self._fd, 0, access=mmap.ACCESS_READ) if self._size > 0 else None)
+        except BaseException:
+            os.close(self._fd)
+            raise
+        self._mv = memoryview(self._mm) if self._mm is not None else memoryview(b"")
+        self.bytes_read = 0
+
+    @property
+    def size(self) -> int:
+        return self._size
+
+    def _current_size(self) -> int:
+        try:
+            return min(self._size, os.fstat(self._fd).st_size)
+        except OSError as exc:  # closed or vanished descriptor
+            raise TruncatedError(f"file is no longer readable: {exc}", code="TRUNCATED",
+                                 where=self.path) from None
+
+    def view(self, offset: int, n: int, what: str = "bytes") -> memoryview:
+        if n == 0:
+            return memoryview(b"")
+        # Re-check the real size: touching a page past a shrunk file is SIGBUS.
+        _check_range(offset, n, self._current_size(), what)
+        self.bytes_read += n
+        return self._mv[offset:offset + n]
+
+    def read(self, offset: int, n: int, what: str = "bytes") -> bytes:
+        return bytes(self.view(offset, n, what))
+
+    def close(self) -> None:
+        if self._fd < 0:
+            return
+        try:
+            self._mv.release()
+        except BufferError:
+            pass
+        if self._mm is not None:
+            try:
+                self._mm.close()
+            except BufferError:
+                # A caller still holds a zero-copy view; the mapping is freed when it goes.
+                pass
+            self._mm = None
+        os.close(self._fd)
+        self._fd = -1
+
+    def __repr__(self) -> str:
+        return f"<MmapSource {self.path!r} {self._size} bytes>"
+
+
+class FileSource:
+    """Positioned reads (``os.pread`` or seek+read) on a file; no mapping.
+
+    Use it for files that may change while open (``backend="pread"``) and for
+    seekable binary file objects. The size is re-read before every access.
+    """
+
+    kind = "pread"
+
+    def __init__(self, file: BinaryIO | str | os.PathLike, *, owns: bool = False) -> None:
+        if isinstance(file, (str, os.PathLike)):
+            self._file: BinaryIO = builtins_open(os.fspath(file))
+            owns = True
+        else:
+            self._file = file
+        self._owns = owns
+        self._fd: int | None
+        try:
+            self._fd = self._file.fileno()
+        except (AttributeError, OSError, io.UnsupportedOperation):
+            self._fd = None
+        self._size = self._measure()
+        self.bytes_read = 0
+
+    def _measure(self) -> int:
+        if self._fd is not None and hasattr(os, "pread"):
+            try:
+                return os.fstat(self._fd).st_size
+            except OSError:
+                pass
+        try:
+            pos = self._file.tell()
+            end = self._file.seek(0, io.SEEK_END)
+            self._file.seek(pos)
+            return int(end)
+        except (OSError, ValueError) as exc:
+            raise C3DError(f"cannot determine the size of the file object: {exc}",
+                           code="SOURCE_UNSEEKABLE") from None
+
+    @property
+    def size(self) -> int:
+        return self._size
+
+    def read(self, offset: int, n: int, what: str = "bytes") -> bytes:
+        if n == 0:
+            return b""
+        current = self._measure()
+        self._size = current
+        _check_range(offset, n, current, what)
+        try:
+            if self._fd is not None and hasattr(os, "pread"):
+                chunks = []
+                got = 0
+                while got < n:
+                    part = os.pread(self._fd, n - got, offset + got)
+                    if not part:
+                        break
+                    chunks.append(part)
+                    got += len(part)
+                data = b"".join(chunks)
+            else:
+                self._file.seek(offset)
+                data = self._file.read(n)
+        except (OSError, ValueError) as exc:
+            raise TruncatedError(f"read of {what} failed: {exc}", code="TRUNCATED", where=what,
+                                 offset=offset) from None
+        if len(data) != n:
+            raise TruncatedError(f"{what}: file ended after {len(data)} of {n} bytes",
+                                 code="TRUNCATED", where=what, offset=offset)
+        self.bytes_read += n
+        return data
+
+    view = read
+
+    def close(self) -> None:
+        if self._owns:
+            self._file.close()
+
+    def __repr__(self) -> str:
+        return f"<FileSource {getattr(self._file, 'name', '?')!r} {self._size} bytes>"
+
+
+def builtins_open(path: str) -> BinaryIO:
+    return open(path, "rb")  # noqa: SIM115 - closed by FileSource.close
+
+
+class StreamSource:
+    """A forward-only stream (pipe, socket file, upload body).
+
+    Bytes are buffered from the start of the stream while the header and the
+    parameter section are parsed (random access inside the buffer, at most
+    ``max_buffer`` bytes). :meth:`release_before` then drops the buffer up to the
+    data section, and frames are read strictly in order.
+    """
+
+    kind = "stream"
+    CHUNK = 64 * 1024
+
+    def __init__(self, stream: BinaryIO, *, max_buffer: int = 64 * 1024 * 1024) -> None:
+        self._stream = stream
+        self._buf = bytearray()
+        self._base = 0          # file offset of self._buf[0]
+        self._eof = False
+        self._max_buffer = max_buffer
+        self.bytes_read = 0
+
+    @property
+    def size(self) -> int | None:
+        return self._base + len(self._buf) if self._eof else None
+
+    @property
+    def available(self) -> int:
+        """Bytes known to exist so far (a lower bound of the size)."""
+        return self._base + len(self._buf)
+
+    def _fill(self, upto: int) -> None:
+        while not self._eof and self._base + len(self._buf) < upto:
+            want = max(self.CHUNK, upto - self._base - len(self._buf))
+            if len(self._buf) + want > self._max_buffer:
+                want = self._max_buffer - len(self._buf)
+                if want <= 0:
+                    from .errors import LimitExceededError
+                    raise LimitExceededError(
+                        f"stream buffer limit of {self._max_buffer} bytes reached",
+                        code="LIMIT_STREAM_BUFFER", offset=self.available)
+            try:
+                part = self._stream.read(want)
+            except (OSError, ValueError) as exc:
+                raise TruncatedError(f"stream read failed: {exc}", code="TRUNCATED",
+                                     offset=self.available) from None
+            if not part:
+                self._eof = True
+                break
+            self._buf += part
+
+    def ensure(self, upto: int) -> int:
+        """Buffer up to ``upto`` bytes (or the end); return the bytes now known to exist."""
+        self._fill(upto)
+        return self.available
+
+    def read(self, offset: int, n: int, what: str = "bytes") -> bytes:
+        if n == 0:
+            return b""
+        if offset < self._base:
+            raise C3DError(f"{what}: stream already consumed past byte {offset}",
+                           code="STREAM_BACKWARDS", where=what, offset=offset)
+        self._fill(offset + n)
+        _check_range(offset, n, self._base + len(self._buf), what)
+        lo = offset - self._base
+        self.bytes_read += n
+        return bytes(self._buf[lo:lo + n])
+
+    view = read
+
+    def release_before(self, offset: int) -> None:
+        """Forget buffered bytes before ``offset`` (reading forward from there stays possible)."""
+        if offset <= self._base:
+            return
+        drop = offset - self._base
+        if drop >= len(self._buf):
+            # Skip unbuffered bytes by reading and discarding them.
+            skip = drop - len(self._buf)
+            self._buf.clear()
+            self._base += drop - skip
+            while skip > 0 and not self._eof:
+                part = self._stream.read(min(skip, self.CHUNK))
+                if not part:
+                    self._eof = True
+                    break
+                skip -= len(part)
+                self._base += len(part)
+        else:
+            del self._buf[:drop]
+            self._base = offset
+
+    def read_forward(self, offset: int, n: int, what: str = "frames") -> bytes:
+        """Read ``n`` bytes at ``offset`` (>= the current position) and drop what precedes."""
+        self.release_before(offset)
+        if offset != self._base:
+            raise TruncatedError(f"{what}: stream ended before byte {offset}", code="TRUNCATED",
+                                 where=what, offset=self._base)
+        self._fill(offset + n)
+        got = min(n, len(self._buf))
+        data = bytes(self._buf[:got])
+        del self._buf[:got]
+        self._base += got
+        self.bytes_read += got
+        return data
+
+    def close(self) -> None:
+        self._buf = bytearray()
+
+    def __repr__(self) -> str:
+        return f"<StreamSource at byte {self.available}{' eof' if self._eof else ''}>"
+
+
+def make_source(source: SourceLike, backend: str | None = None, *,
+                max_stream_buffer: int = 64 * 1024 * 1024) -> tuple[ByteSource, bool]:
+    """Build the byte source for ``source``; return it and whether c3dlazy owns it."""
+    if backend not in (None, "mmap", "pread", "stream"):
+        raise ValueError(f"backend must be None, 'mmap', 'pread' or 'stream', not {backend!r}")
+    if isinstance(source, (str, os.PathLike)):
+        try:
+            if backend == "pread":
+                return FileSource(source), True
+            if backend == "stream":
+                return StreamSource(open(os.fspath(source), "rb"),
+                                    max_buffer=max_stream_buffer), True
+            return MmapSource(source), True
+        except FileNotFoundError:
+            raise
+        except (OSError, ValueError) as exc:
+            raise C3DError(f"cannot open {os.fspath(source)!r}: {exc}", code="OPEN_FAILED") from None
+    if isinstance(source, (bytes, bytearray, memoryview)):
+        return BufferSource(source), True
+    if hasattr(source, "read"):
+        seekable = False
+        if backend != "stream":
+            try:
+                seekable = bool(source.seekable())
+            except (AttributeError, OSError, ValueError):
+                seekable = False
+        if seekable:
+            return FileSource(source), False
+        return StreamSource(source, max_buffer=max_stream_buffer), False
+    raise TypeError(f"cannot read C3D from {type(source).__name__}; "
+                    "pass a path, a bytes-like object or a binary file object")
