@@ -7,12 +7,19 @@ an array is sliced or a chunk is streamed.
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Any, Mapping
+from typing import Any, Iterator, Mapping
 
 import numpy as np
 
-from .errors import C3DError, Diagnostic, Diagnostics, LimitExceededError, Severity
+from .arrays import FrameReader, LazyArray, TimeAxis
+from .calibration import SAMPLE_BYTES, analog_calibration
+from .decode import AnalogCalibration, PointDecoder, decode_analogs, decode_points, \
+    decode_raw_analogs
+
+from .errors import (C3DError, Diagnostic, Diagnostics, LimitExceededError, Severity,
+                     TruncatedError)
 from .header import BLOCK, Header, read_header
 from .layout import FrameLayout, resolve_layout
 from .limits import Limits
@@ -20,7 +27,26 @@ from .parameters import Group, Parameter, ParameterIndex, walk_records
 from .source import SourceLike, StreamSource, make_source
 from .unsigned import UnsignedEngine
 
-__all__ = ["open", "C3DFile"]
+__all__ = ["open", "C3DFile", "Chunk"]
+
+
+@dataclass(frozen=True, slots=True)
+class Chunk:
+    """Frames ``[start, stop)`` decoded by :meth:`C3DFile.iter_chunks`."""
+
+    start: int
+    stop: int
+    points: np.ndarray        # (n, P, 3) float32, NaN where invalid
+    residuals: np.ndarray     # (n, P) float32, NaN where invalid
+    camera_masks: np.ndarray  # (n, P) uint8
+    analogs: np.ndarray       # (n * S, A) float32, calibrated
+
+    def __len__(self) -> int:
+        return self.stop - self.start
+
+    def __repr__(self) -> str:
+        return (f"<Chunk frames {self.start}..{self.stop - 1} points={self.points.shape} "
+                f"analogs={self.analogs.shape}>")
 
 _builtin_open = open
 
@@ -91,6 +117,9 @@ class C3DFile:
         self.name = name
         self._closed = False
         self._cache: dict[str, Any] = {}
+        self._reader = FrameReader(source, layout)
+        self._points = PointDecoder(layout, sink)
+        self._calibration: AnalogCalibration | None = None
 
     # -- context management -----------------------------------------------------------
     def __enter__(self) -> "C3DFile":
@@ -211,6 +240,180 @@ class C3DFile:
             self._cache["analog_labels"] = self._labels("ANALOG:LABELS",
                                                         self.analog_channel_count, "A")
         return list(self._cache["analog_labels"])
+
+    # -- frame data ------------------------------------------------------------------------
+    def _check_open(self) -> None:
+        if self._closed:
+            raise C3DError("the file is closed", code="CLOSED", where=self.name)
+
+    @property
+    def calibration(self) -> AnalogCalibration:
+        """Per-channel analog offset and factor (SCALE x GEN_SCALE), computed on first use."""
+        if self._calibration is None:
+            self._check_open()
+            self._calibration = analog_calibration(self._index, self.layout, self._sink,
+                                                   self._engine, self._sample_records())
+        return self._calibration
+
+    def _sample_records(self) -> np.ndarray | None:
+        lay = self.layout
+        if not lay.analog_per_frame or not lay.frame_count:
+            return None
+        n = min(lay.frame_count, 256, max(1, SAMPLE_BYTES // lay.frame_bytes))
+        if isinstance(self._source, StreamSource):
+            avail = self._source.ensure(lay.frame_offset(n)) - lay.data_offset
+            n = max(0, min(n, avail // lay.frame_bytes))
+            if n == 0:
+                return None
+            data = self._source.read(lay.data_offset, n * lay.frame_bytes, "analog sample")
+            return self._reader.records_from_bytes(data, n)
+        return self._reader.records(0, n)
+
+    def _lazy(self, name: str) -> LazyArray:
+        arr = self._cache.get(name)
+        if arr is not None:
+            return arr
+        lay, F, P = self.layout, self.layout.frame_count, self.layout.point_count
+        S, A = lay.analog_samples_per_frame, lay.analog_channel_count
+        budget = self.limits.max_read_bytes
+        dec = self._points
+        empty_pts = P == 0
+
+        def pts(recs, sel, which):
+            if empty_pts:
+                shape = {0: (len(recs), 0, 3), 1: (len(recs), 0), 2: (len(recs), 0)}[which]
+                return np.zeros(shape, dtype=np.uint8 if which == 2 else np.float32)
+            want = tuple(i == which for i in range(3))
+            return decode_points(dec, recs, sel, want)[which]
+
+        def ana(recs, sel):
+            if not lay.analog_per_frame:
+                return np.zeros((len(recs) * S, 0), dtype=np.float32)[:, sel]
+            return decode_analogs(lay, recs, self.calibration, sel, self._sink)
+
+        def raw_ana(recs, sel):
+            if not lay.analog_per_frame:
+                return np.zeros((len(recs) * S, 0), dtype=self._raw_analog_dtype())[:, sel]
+            return decode_raw_analogs(lay, recs, self._sink)[:, sel]
+
+        specs = {
+            "points": ((F, P, 3), np.float32, lambda r, s: pts(r, s, 0), 1),
+            "residuals": ((F, P), np.float32, lambda r, s: pts(r, s, 1), 1),
+            "camera_masks": ((F, P), np.uint8, lambda r, s: pts(r, s, 2), 1),
+            "analogs": ((F * S, A), np.float32, ana, S),
+            "raw_analogs": ((F * S, A), self._raw_analog_dtype(), raw_ana, S),
+        }
+        shape, dtype, fn, rows = specs[name]
+
+        def guarded(recs, sel):
+            self._check_open()
+            return fn(recs, sel)
+
+        arr = LazyArray(name, shape, dtype, self._reader, guarded, rows, budget)
+        self._cache[name] = arr
+        return arr
+
+    def _raw_analog_dtype(self) -> np.dtype:
+        lay = self.layout
+        if lay.storage == "float":
+            return np.dtype(np.float32)
+        return np.dtype(np.int16 if lay.analog_signed else np.uint16)
+
+    @property
+    def points(self) -> LazyArray:
+        """(frames, points, 3) float32; scale applied; NaN where the point is invalid."""
+        return self._lazy("points")
+
+    @property
+    def residuals(self) -> LazyArray:
+        """(frames, points) float32 in the point units; NaN where invalid or unknown."""
+        return self._lazy("residuals")
+
+    @property
+    def camera_masks(self) -> LazyArray:
+        """(frames, points) uint8; bit i set = camera i+1 contributed."""
+        return self._lazy("camera_masks")
+
+    @property
+    def analogs(self) -> LazyArray:
+        """(frames * S, channels) float32, ``(raw - OFFSET) * SCALE * GEN_SCALE``."""
+        return self._lazy("analogs")
+
+    @property
+    def raw_analogs(self) -> LazyArray:
+        """(frames * S, channels) as stored: int16 / uint16 (integer files) or float32."""
+        return self._lazy("raw_analogs")
+
+    @property
+    def point_times(self) -> TimeAxis:
+        """Seconds of each stored frame from the first stored frame (``i / POINT:RATE``)."""
+        return TimeAxis("point_times", self.frame_count, self.point_rate)
+
+    @property
+    def analog_times(self) -> TimeAxis:
+        """Seconds of each analog sample (``n / analog_rate``)."""
+        return TimeAxis("analog_times", self.frame_count * self.analog_samples_per_frame,
+                        self.analog_rate if self.analog_channel_count else 0.0)
+
+    @property
+    def frame_numbers(self) -> np.ndarray:
+        """Capture frame numbers ``first_frame + i`` (int64)."""
+        return np.arange(self.frame_count, dtype=np.int64) + self.first_frame
+
+    def _chunk(self, start: int, recs: np.ndarray) -> Chunk:
+        lay = self.layout
+        n = len(recs)
+        if lay.point_count:
+            xyz, res, cam = decode_points(self._points, recs)
+        else:
+            xyz = np.zeros((n, 0, 3), np.float32)
+            res = np.zeros((n, 0), np.float32)
+            cam = np.zeros((n, 0), np.uint8)
+        if lay.analog_per_frame:
+            ana = decode_analogs(lay, recs, self.calibration, slice(None), self._sink)
+        else:
+            ana = np.zeros((n * lay.analog_samples_per_frame, 0), np.float32)
+        return Chunk(start, start + n, xyz, res, cam, ana)
+
+    def iter_chunks(self, frames: int = 1024) -> Iterator[Chunk]:
+        """Decode the file in chunks of ``frames`` frames, in order, in bounded memory.
+
+        Works for mapped files, buffers, seekable files and non-seekable streams
+        (which are read strictly forward). A stream that ends early raises
+        :class:`TruncatedError` in strict mode; in lenient mode the whole frames
+        present are yielded and a ``TRUNCATED`` diagnostic records the counts.
+        """
+        if not isinstance(frames, int) or frames < 1:
+            raise ValueError("frames must be a positive int")
+        self._check_open()
+        lay = self.layout
+        F = lay.frame_count
+        if lay.frame_bytes == 0:
+            for lo in range(0, F, frames):
+                yield self._chunk(lo, np.zeros(min(frames, F - lo), dtype=self._reader.dtype))
+            return
+        frames = max(1, min(frames, self.limits.max_read_bytes // max(1, lay.frame_bytes)))
+        stream = isinstance(self._source, StreamSource)
+        if stream:
+            self.calibration  # noqa: B018 - computed from buffered frames before they go
+        for lo in range(0, F, frames):
+            hi = min(F, lo + frames)
+            if stream:
+                want = (hi - lo) * lay.frame_bytes
+                data = self._source.read_forward(lay.frame_offset(lo), want)
+                got = len(data) // lay.frame_bytes
+                if got < hi - lo:
+                    self._sink.report("TRUNCATED", "data section",
+                                      f"the stream ended after {lo + got} of {F} declared frames",
+                                      raw=F, chosen=lo + got, severity=Severity.ERROR,
+                                      error=TruncatedError, offset=lay.frame_offset(lo + got))
+                    if got:
+                        yield self._chunk(lo, self._reader.records_from_bytes(data, got))
+                    return
+                recs = self._reader.records_from_bytes(data, hi - lo)
+            else:
+                recs = self._reader.records(lo, hi)
+            yield self._chunk(lo, recs)
 
     def __repr__(self) -> str:
         state = "closed " if self._closed else ""
