@@ -1,0 +1,851 @@
+"""Writing C3D files: :func:`write` (whole arrays), :class:`Writer` (streaming) and :func:`copy`.
+
+Layout written (C3D-FORMAT.md 1-6, 8)
+------------------------------------
+* block 1: the header; block 2 onwards: the parameter section; the data
+  section starts on the block right after it (header word 9 and
+  ``POINT:DATA_START`` always agree). The file is padded with zeros to a whole
+  block (``pad=False`` turns this off).
+* Every number after header word 1 goes through :mod:`c3dlazy.numbers`
+  (``FORMATS[processor]``), the only module that knows byte orders and VAX F.
+* Parameter records carry their natural offsets (``5 + d + T + m`` /
+  ``3 + m``) and the chain ends with a zero name-length byte (plus zero
+  padding to the block end); byte 2 of the section is the exact block count.
+
+Counts and long captures (6.1)
+------------------------------
+Header words 4/5 hold ``first_frame`` and ``min(first_frame + F - 1, 65535)``.
+``POINT:FRAMES`` is an integer (the unsigned 16-bit pattern above 32767) while
+``F < 65535`` and a real from 65535 on (``-1``/65535 as an integer is the
+"saturated" marker of 7.2, so it is avoided). ``TRIAL:ACTUAL_START_FIELD`` /
+``ACTUAL_END_FIELD`` always hold the first and last frame numbers as two
+unsigned words (low, high); ``long_frames=True`` adds ``POINT:LONG_FRAMES``
+(real). ``LABELS``/``DESCRIPTIONS``/``UNITS``/``SCALE``/``OFFSET`` with more
+than 255 entries (any 1-D list value, in fact) continue in ``NAME2``,
+``NAME3``... (8.1).
+
+Data (5.1-5.5)
+--------------
+* points ``(F, P, 3)``; any non-finite coordinate marks the point invalid:
+  ``W4 = -1`` and coordinates 0.
+* integer storage: ``int16 = round(x / scale)`` (scale > 0); ``W4`` = camera
+  mask (7 bits) in the high byte, residual in units of ``|scale|`` in the low
+  byte. Float storage: coordinates as reals, ``W4`` is the real value of that
+  same 16-bit word (``-1.0`` when invalid); the stored scale is negative.
+* residuals ``(F, P)`` are in the coordinate units (like the reader's
+  ``f.residuals``) and are stored as ``round(r / |scale|)`` (0-255); NaN
+  means 0. Camera masks ``(F, P)`` are 0-127.
+* analogs ``(F*S, A)`` are the **stored raw values**. Unless the caller gives
+  ``ANALOG:SCALE``/``OFFSET``/``GEN_SCALE`` in ``parameters``, the writer
+  stores ``SCALE = 1``, ``OFFSET = 0``, ``GEN_SCALE = 1`` so stored ==
+  calibrated. Integer storage rounds them to int16 (uint16 when
+  ``ANALOG:FORMAT = "UNSIGNED"``).
+
+Streaming
+---------
+:class:`Writer` writes the header and a parameter section sized for the worst
+case (``POINT:FRAMES`` real), streams frames chunk by chunk (memory bounded by
+the chunk), and on :meth:`Writer.close` seeks back and rewrites header and
+parameter section with the final counts. A non-seekable target needs
+``n_frames=`` up front (checked on close).
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import os
+from dataclasses import dataclass, field
+from typing import Any, BinaryIO, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from .numbers import FORMATS, NumberFormat
+
+__all__ = ["write", "Writer", "copy", "ParamSpec", "GroupSpec", "HeaderEventSpec"]
+
+BLOCK = 512
+MAX_EVENTS = 18
+_TYPE_CODES = {"char": -1, "byte": 1, "int": 2, "float": 4, "real": 4,
+               -1: -1, 1: 1, 2: 2, 4: 4}
+_TYPE_SIZE = {-1: 1, 1: 1, 2: 2, 4: 4}
+# parameters the writer computes itself; give them through keyword arguments
+_MANAGED = {
+    ("POINT", "USED"), ("POINT", "FRAMES"), ("POINT", "DATA_START"), ("POINT", "SCALE"),
+    ("POINT", "RATE"), ("POINT", "LONG_FRAMES"), ("POINT", "LABELS"),
+    ("ANALOG", "USED"), ("ANALOG", "LABELS"),
+    ("TRIAL", "ACTUAL_START_FIELD"), ("TRIAL", "ACTUAL_END_FIELD"),
+}
+
+
+@dataclass
+class ParamSpec:
+    """A parameter value with explicit type, dims, description and locked flag.
+
+    ``type``: ``"char"``, ``"byte"``, ``"int"``, ``"float"`` (or -1, 1, 2, 4);
+    ``None`` infers it from the value (str -> char, int8/uint8 -> byte,
+    int16/uint16/Python int -> int, float -> float). ``dims`` overrides the
+    dimensions (numeric: the element dims; char: including the string width
+    first); the value is taken flat in Fortran order when ``dims`` is given.
+    """
+
+    value: Any
+    type: str | int | None = None
+    description: str = ""
+    locked: bool = False
+    dims: tuple[int, ...] | None = None
+
+
+@dataclass
+class GroupSpec:
+    """A group with a description/locked flag: ``{"NAME": GroupSpec({...params...}, "text")}``."""
+
+    params: Mapping[str, Any] = field(default_factory=dict)
+    description: str = ""
+    locked: bool = False
+
+
+@dataclass
+class HeaderEventSpec:
+    label: str
+    time: float
+    display: bool = True
+
+
+# -- records ----------------------------------------------------------------------------
+@dataclass
+class _Rec:
+    kind: str                   # "group" | "param"
+    name: bytes
+    gid: int                    # positive
+    locked: bool = False
+    desc: bytes = b""
+    type: int = 0
+    dims: tuple[int, ...] = ()
+    value: Any = None           # char/byte: bytes; int: int64 array (pattern); float: float32 array
+    raw: bytes | None = None    # value bytes already in the target format (copy)
+
+    @property
+    def key(self) -> str:
+        return self.name.decode("latin-1").rstrip(" ").upper()
+
+    def value_bytes(self, fmt: NumberFormat) -> bytes:
+        if self.raw is not None:
+            return self.raw
+        if self.type in (-1, 1):
+            return bytes(self.value)
+        if self.type == 2:
+            return _u16_bytes(fmt, self.value)
+        return fmt.encode_reals(np.asarray(self.value, dtype=np.float32))
+
+    def encode(self, fmt: NumberFormat) -> bytes:
+        n = len(self.name)
+        if not 1 <= n <= 127:
+            raise ValueError(f"name {self.name!r} must have 1-127 bytes")
+        if any(c < 0x20 or c == 0x7F for c in self.name):
+            raise ValueError(f"name {self.name!r} contains control bytes")
+        if len(self.desc) > 255:
+            raise ValueError(f"description of {self.name!r} has {len(self.desc)} bytes (max 255)")
+        if not 1 <= self.gid <= 127:
+            raise ValueError(f"group id {self.gid} of {self.name!r} must be 1-127")
+        nl = (-n if self.locked else n) & 0xFF
+        if self.kind == "group":
+            body = bytes([len(self.desc)]) + self.desc
+            head = bytes([nl, (-self.gid) & 0xFF]) + self.name
+        else:
+            if len(self.dims) > 7:
+                raise ValueError(f"{self.name!r}: more than 7 dimensions")
+            if any(not 0 <= d <= 255 for d in self.dims):
+                raise ValueError(f"{self.name!r}: dimensions {self.dims} must be 0-255")
+            data = self.value_bytes(fmt)
+            expect = _TYPE_SIZE[self.type] * math.prod(self.dims)
+            if len(data) != expect:
+                raise ValueError(f"{self.name!r}: {len(data)} value bytes for dims {self.dims}")
+            body = bytes([self.type & 0xFF, len(self.dims)]) + bytes(self.dims) + data + \
+                bytes([len(self.desc)]) + self.desc
+            head = bytes([nl, self.gid]) + self.name
+        off = 2 + len(body)
+        if off > 32767:
+            raise ValueError(f"record {self.name!r} has {off} bytes; the offset field holds 32767")
+        return head + _u16_bytes(fmt, [off]) + body
+
+
+def _u16_bytes(fmt: NumberFormat, values: Any) -> bytes:
+    """Integers in -32768..65535 as 16-bit words (unsigned pattern above 32767)."""
+    a = np.asarray(values, dtype=np.int64).reshape(-1)
+    if a.size and (a.min() < -32768 or a.max() > 65535):
+        raise ValueError(f"16-bit value out of range: {a.min()}..{a.max()}")
+    return (a & 0xFFFF).astype(np.uint16).astype(fmt.uint16).tobytes()
+
+
+def _text(s: str | bytes) -> bytes:
+    return s if isinstance(s, bytes) else s.encode("utf-8")
+
+
+def _char_param(name: str, strings: Sequence[str | bytes], *, width: int | None = None,
+                dims: tuple[int, ...] | None = None) -> tuple[int, tuple[int, ...], bytes]:
+    enc = [_text(s) for s in strings]
+    w = max((len(s) for s in enc), default=0) if width is None else width
+    if any(len(s) > w for s in enc):
+        raise ValueError(f"{name}: string longer than the width {w}")
+    data = b"".join(s.ljust(w, b" ") for s in enc)
+    if dims is None:
+        dims = (w, len(enc))
+    return -1, dims, data
+
+
+def _split_list(name: str, items: list) -> list[tuple[str, list]]:
+    """``NAME``, ``NAME2``... holding at most 255 entries each (C3D-FORMAT.md 8.1)."""
+    if len(items) <= 255:
+        return [(name, items)]
+    out = []
+    for k, i in enumerate(range(0, len(items), 255)):
+        out.append((name if k == 0 else f"{name}{k + 1}", items[i:i + 255]))
+    return out
+
+
+def _make_params(name: str, spec: Any, gid: int) -> list[_Rec]:
+    """One caller value -> one or more records (1-D values > 255 entries are continued)."""
+    if isinstance(spec, ParamSpec):
+        value, tname, desc, locked, dims = spec.value, spec.type, spec.description, \
+            spec.locked, spec.dims
+    else:
+        value, tname, desc, locked, dims = spec, None, "", False, None
+    tcode = None if tname is None else _TYPE_CODES.get(tname)
+    if tname is not None and tcode is None:
+        raise ValueError(f"{name}: unknown type {tname!r}")
+    dbytes = _text(desc)
+    nbytes = name.encode("ascii")
+
+    def rec(t: int, d: tuple[int, ...], v: Any, nm: bytes = nbytes) -> _Rec:
+        return _Rec("param", nm, gid, locked, dbytes, t, tuple(int(x) for x in d), v)
+
+    is_char = tcode == -1 or (tcode is None and (
+        isinstance(value, (str, bytes)) or
+        (isinstance(value, (list, tuple)) and len(value) > 0 and
+         all(isinstance(s, (str, bytes)) for s in value)) or
+        (isinstance(value, np.ndarray) and value.dtype.kind in "US")))
+    if is_char:
+        if isinstance(value, (str, bytes)):
+            b = _text(value)
+            if dims is None:
+                if len(b) > 255:
+                    raise ValueError(f"{name}: string of {len(b)} bytes (max 255)")
+                return [rec(-1, (len(b),), b)]
+            return [rec(-1, dims, b.ljust(math.prod(dims), b" "))]
+        if isinstance(value, np.ndarray):
+            arr = value
+            flat = [s for s in arr.ravel(order="F").tolist()]
+            if dims is None:
+                w = max((len(_text(s)) for s in flat), default=0)
+                dims = (w,) + arr.shape
+            _, d, data = _char_param(name, flat, width=dims[0] if dims else 1, dims=dims)
+            return [rec(-1, d, data)]
+        items = list(value)
+        if dims is not None:
+            _, d, data = _char_param(name, items, width=dims[0] if dims else 1, dims=dims)
+            return [rec(-1, d, data)]
+        out = []
+        for nm, part in _split_list(name, items):
+            _, d, data = _char_param(nm, part)
+            out.append(rec(-1, d, data, nm.encode("ascii")))
+        return out
+    # numeric
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "biuf":
+        raise ValueError(f"{name}: cannot store a value of dtype {arr.dtype}")
+    if tcode is None:
+        if arr.dtype.kind == "f":
+            tcode = 4
+        elif arr.dtype in (np.int8, np.uint8):
+            tcode = 1
+        else:
+            tcode = 2
+    if dims is not None:
+        flat = arr.reshape(-1, order="F")
+        if flat.size != math.prod(dims):
+            raise ValueError(f"{name}: {flat.size} values for dims {dims}")
+        shape_dims = tuple(dims)
+        parts = [(name, flat, shape_dims)]
+    elif arr.ndim == 0:
+        parts = [(name, arr.reshape(1), ())]
+    elif arr.ndim == 1 and arr.size > 255:
+        parts = [(nm, np.asarray(p), (len(p),)) for nm, p in _split_list(name, list(arr))]
+    else:
+        parts = [(name, arr.reshape(-1, order="F"), arr.shape)]
+    out = []
+    for nm, flat, d in parts:
+        if tcode == 4:
+            v = np.asarray(flat, dtype=np.float64)
+            v32 = v.astype(np.float32)
+            out.append(rec(4, d, v32, nm.encode("ascii")))
+        elif tcode == 2:
+            v = np.asarray(flat)
+            if v.dtype.kind == "f":
+                if not np.all(np.isfinite(v)) or not np.all(v == np.round(v)):
+                    raise ValueError(f"{nm}: non-integral value for an int parameter")
+            v = v.astype(np.int64)
+            if v.size and (v.min() < -32768 or v.max() > 65535):
+                raise ValueError(f"{nm}: value out of the 16-bit range")
+            out.append(rec(2, d, v, nm.encode("ascii")))
+        elif tcode == 1:
+            v = np.asarray(flat).astype(np.int64)
+            if v.size and (v.min() < -128 or v.max() > 255):
+                raise ValueError(f"{nm}: value out of the byte range")
+            out.append(rec(1, d, (v & 0xFF).astype(np.uint8).tobytes(), nm.encode("ascii")))
+        else:
+            raise ValueError(f"{nm}: type {tcode} is not numeric")
+    return out
+
+
+# -- header ------------------------------------------------------------------------------
+def _events(events: Iterable[Any] | None) -> list[tuple[bytes, float, bool]]:
+    out = []
+    for e in events or ():
+        if isinstance(e, Mapping):
+            label, time, disp = e["label"], e["time"], e.get("display", True)
+        elif isinstance(e, HeaderEventSpec):
+            label, time, disp = e.label, e.time, e.display
+        else:
+            t = tuple(e)
+            label, time, disp = t[0], t[1], (t[2] if len(t) > 2 else True)
+        b = label.encode("latin-1") if isinstance(label, str) else bytes(label)
+        if len(b) > 4:
+            raise ValueError(f"header event label {label!r} has more than 4 characters")
+        out.append((b.ljust(4, b" "), float(time), bool(disp)))
+    if len(out) > MAX_EVENTS:
+        raise ValueError(f"{len(out)} header events; the header holds at most 18")
+    return out
+
+
+def _header(fmt: NumberFormat, *, P: int, AS: int, first: int, last: int, max_gap: int,
+            scale: float, data_start: int, S: int, rate: float,
+            events: list[tuple[bytes, float, bool]], label_range_key: int = 0,
+            label_range_block: int = 0, event_key: int = 12345) -> bytes:
+    for nm, v in (("point count", P), ("analog measurements per frame (A*S)", AS),
+                  ("first frame", first), ("last frame", last), ("data start block", data_start),
+                  ("analog samples per frame", S), ("max gap", max_gap)):
+        if not 0 <= v <= 65535:
+            raise ValueError(f"header {nm} {v} does not fit 16 bits")
+    h = bytearray(BLOCK)
+    h[0], h[1] = 2, 0x50
+    h[2:12] = _u16_bytes(fmt, [P, AS, first, last, max_gap])
+    h[12:16] = fmt.encode_reals(np.array([scale], np.float32))
+    h[16:20] = _u16_bytes(fmt, [data_start, S])
+    h[20:24] = fmt.encode_reals(np.array([rate], np.float32))
+    h[294:302] = _u16_bytes(fmt, [label_range_key, label_range_block, event_key, len(events)])
+    if events:
+        n = len(events)
+        h[304:304 + 4 * n] = fmt.encode_reals(np.array([e[1] for e in events], np.float32))
+        for i, (label, _t, disp) in enumerate(events):
+            h[376 + i] = 1 if disp else 0
+            h[396 + 4 * i:400 + 4 * i] = label
+    return bytes(h)
+
+
+def _section(fmt: NumberFormat, records: list[_Rec], blocks: int | None = None) -> bytes:
+    """Parameter section bytes (4-byte header, records, zero terminator, padding)."""
+    body = b"".join(r.encode(fmt) for r in records)
+    need = 4 + len(body) + 2                       # two zero bytes end the chain
+    nblocks = -(-need // BLOCK)
+    if blocks is None:
+        blocks = nblocks
+    if nblocks > blocks:
+        raise ValueError(f"parameter section needs {nblocks} blocks, {blocks} reserved")
+    if blocks > 255:
+        raise ValueError(f"parameter section of {blocks} blocks; the format allows 255")
+    head = bytes([1, 0x50, blocks, fmt.code])
+    return (head + body).ljust(blocks * BLOCK, b"\0")
+
+
+# -- target handling ----------------------------------------------------------------------
+def _open_target(target: Any) -> tuple[BinaryIO, bool]:
+    if isinstance(target, (str, os.PathLike)):
+        return open(target, "w+b"), True   # noqa: SIM115 - closed by the writer
+    if not hasattr(target, "write"):
+        raise TypeError("target must be a path or a binary file object")
+    return target, False
+
+
+def _seekable(fh: Any) -> bool:
+    try:
+        return bool(fh.seekable())
+    except (AttributeError, OSError, ValueError):
+        return False
+
+
+# -- the streaming writer --------------------------------------------------------------------
+class Writer:
+    """Stream a C3D file frame chunk by frame chunk (a context manager).
+
+    >>> with Writer("out.c3d", n_points=2, point_rate=100.0) as w:   # doctest: +SKIP
+    ...     for chunk in chunks:              # (n, 2, 3) arrays
+    ...         w.write_frames(chunk)
+    """
+
+    def __init__(self, target: Any, *, n_points: int, n_analog: int = 0,
+                 analog_samples_per_frame: int | None = None, analog_rate: float | None = None,
+                 point_rate: float, storage: str = "float", scale: float | None = None,
+                 processor: str = "intel", parameters: Mapping[str, Any] | None = None,
+                 events: Iterable[Any] | None = None, point_labels: Sequence[str] | None = None,
+                 analog_labels: Sequence[str] | None = None, n_frames: int | None = None,
+                 first_frame: int = 1, long_frames: bool = False, max_gap: int = 0,
+                 pad: bool = True) -> None:
+        if processor not in FORMATS:
+            raise ValueError(f"processor must be one of {sorted(FORMATS)}, not {processor!r}")
+        if storage not in ("float", "int"):
+            raise ValueError(f"storage must be 'float' or 'int', not {storage!r}")
+        self.fmt = FORMATS[processor]
+        self.storage = storage
+        self.P = int(n_points)
+        self.A = int(n_analog)
+        if self.P < 0 or self.A < 0:
+            raise ValueError("n_points and n_analog must be >= 0")
+        self.point_rate = float(point_rate)
+        if not (math.isfinite(self.point_rate) and self.point_rate > 0):
+            raise ValueError(f"point_rate must be positive, not {point_rate!r}")
+        if analog_samples_per_frame is not None:
+            S = int(analog_samples_per_frame)
+        elif analog_rate is not None and self.A:
+            r = float(analog_rate) / self.point_rate
+            S = int(round(r))
+            if S < 1 or abs(r - S) > 1e-6 * max(1.0, r):
+                raise ValueError(f"analog_rate / point_rate = {r:g} is not an integer; give "
+                                 "analog_samples_per_frame")
+        else:
+            S = 1
+        if S < 0 or (self.A and S < 1):
+            raise ValueError("analog_samples_per_frame must be >= 1")
+        self.S = S
+        self.analog_rate = float(analog_rate) if analog_rate is not None else self.point_rate * S
+        if scale is None:
+            if storage == "int":
+                raise ValueError("integer storage needs a scale (coordinate = int16 * scale)")
+            scale = -1.0
+        scale = float(scale)
+        if scale == 0 or not math.isfinite(scale):
+            raise ValueError(f"scale must be finite and non-zero, not {scale!r}")
+        # the sign selects the storage (5.2); keep the float32 value the file will hold
+        self.scale = float(np.float32(abs(scale) if storage == "int" else -abs(scale)))
+        self.first_frame = int(first_frame)
+        self.long_frames = bool(long_frames)
+        self.max_gap = int(max_gap)
+        self.pad = pad
+        self.n_frames_hint = None if n_frames is None else int(n_frames)
+        self.events = _events(events)
+        labels = [f"P{i + 1:03d}" for i in range(self.P)] if point_labels is None \
+            else list(point_labels)
+        if len(labels) != self.P:
+            raise ValueError(f"{len(labels)} point labels for {self.P} points")
+        alabels = [f"A{i + 1:03d}" for i in range(self.A)] if analog_labels is None \
+            else list(analog_labels)
+        if len(alabels) != self.A:
+            raise ValueError(f"{len(alabels)} analog labels for {self.A} channels")
+        self._point_labels = labels
+        self._analog_labels = alabels
+        self._user = self._normalise_user(parameters)
+        self._analog_unsigned = False
+        fmtp = self._user_value("ANALOG", "FORMAT")
+        if isinstance(fmtp, str) and fmtp.strip().upper() == "UNSIGNED":
+            self._analog_unsigned = True
+
+        self.frames = 0
+        self._closed = False
+        self._fh, self._owns = _open_target(target)
+        try:
+            self._seekable = _seekable(self._fh)
+            if not self._seekable and self.n_frames_hint is None:
+                raise ValueError("a non-seekable target needs n_frames= (counts cannot be "
+                                 "patched on close)")
+            self._start = self._fh.tell() if self._seekable else 0
+            worst = max(self.n_frames_hint or 0, 65536)
+            self._blocks = len(_section(self.fmt, self._records(worst, data_start=65535))) // BLOCK
+            self.data_start = 2 + self._blocks
+            if self.data_start > 65535:
+                raise ValueError("data start block beyond 65535")
+            self._fh.write(self._header_bytes(self.n_frames_hint or 0))
+            self._fh.write(self._section_bytes(self.n_frames_hint or 0))
+        except BaseException:
+            if self._owns:
+                self._fh.close()
+            raise
+
+    # -- parameters ---------------------------------------------------------------
+    @staticmethod
+    def _normalise_user(parameters: Mapping[str, Any] | None) -> list[tuple[str, GroupSpec]]:
+        out: list[tuple[str, GroupSpec]] = []
+        for gname, g in (parameters or {}).items():
+            spec = g if isinstance(g, GroupSpec) else GroupSpec(dict(g))
+            for pname in spec.params:
+                if (gname.upper(), pname.upper()) in _MANAGED:
+                    raise ValueError(f"{gname}:{pname} is written by the writer; use the "
+                                     "keyword arguments (n_points, point_rate, scale, labels...)")
+            out.append((gname, spec))
+        return out
+
+    def _user_value(self, group: str, name: str) -> Any:
+        for gname, spec in self._user:
+            if gname.upper() == group:
+                for pname, v in spec.params.items():
+                    if pname.upper() == name:
+                        return v.value if isinstance(v, ParamSpec) else v
+        return None
+
+    def _records(self, frames: int, data_start: int | None = None) -> list[_Rec]:
+        data_start = self.data_start if data_start is None else data_start
+        first = self.first_frame
+        last = first + frames - 1 if frames else first
+        A = self.A
+        std: dict[str, dict[str, Any]] = {
+            "POINT": {
+                "USED": ParamSpec(np.int64(self.P), "int", "Number of points per frame", True),
+                "FRAMES": (ParamSpec(np.float32(frames), "float", "Number of frames", True)
+                           if frames >= 65535 else
+                           ParamSpec(np.int64(frames), "int", "Number of frames", True)),
+                "DATA_START": ParamSpec(np.int64(data_start), "int",
+                                        "First block of the 3D data", True),
+                "SCALE": ParamSpec(np.float32(self.scale), "float", "3D scale factor", True),
+                "RATE": ParamSpec(np.float32(self.point_rate), "float", "3D frame rate (Hz)",
+                                  True),
+                "UNITS": ParamSpec("mm", "char", "Units of the 3D data"),
+                "LABELS": ParamSpec(self._point_labels, "char", "Point labels"),
+                "DESCRIPTIONS": ParamSpec([""] * self.P, "char", "Point descriptions"),
+            },
+            "ANALOG": {
+                "USED": ParamSpec(np.int64(A), "int", "Number of analog channels", True),
+                "RATE": ParamSpec(np.float32(self.analog_rate), "float",
+                                  "Analog sample rate (Hz)", True),
+                "GEN_SCALE": ParamSpec(np.float32(1.0), "float", "General analog scale"),
+                "SCALE": ParamSpec(np.ones(A, np.float32), "float", "Analog channel scales"),
+                "OFFSET": ParamSpec(np.zeros(A, np.int64), "int", "Analog channel offsets"),
+                "UNITS": ParamSpec(["V"] * A, "char", "Analog units"),
+                "LABELS": ParamSpec(self._analog_labels, "char", "Analog labels"),
+                "DESCRIPTIONS": ParamSpec([""] * A, "char", "Analog descriptions"),
+            },
+            "TRIAL": {
+                "ACTUAL_START_FIELD": ParamSpec(np.array([first & 0xFFFF, first >> 16]), "int",
+                                                "First frame (low word, high word)"),
+                "ACTUAL_END_FIELD": ParamSpec(np.array([last & 0xFFFF, last >> 16]), "int",
+                                              "Last frame (low word, high word)"),
+            },
+        }
+        if self.long_frames:
+            std["POINT"]["LONG_FRAMES"] = ParamSpec(np.float32(frames), "float",
+                                                    "Number of frames", True)
+        gdesc = {"POINT": "3-D point parameters", "ANALOG": "Analog data parameters",
+                 "TRIAL": "Trial information"}
+        groups: list[tuple[str, GroupSpec]] = [(k, GroupSpec(v, gdesc[k])) for k, v in std.items()]
+        for gname, spec in self._user:
+            hit = next((g for g in groups if g[0].upper() == gname.upper()), None)
+            if hit is None:
+                groups.append((gname, GroupSpec(dict(spec.params), spec.description,
+                                                spec.locked)))
+                continue
+            merged = dict(hit[1].params)
+            for pname, v in spec.params.items():
+                old = next((k for k in merged if k.upper() == pname.upper()), None)
+                if old is not None:
+                    merged[old] = v
+                else:
+                    merged[pname] = v
+            hit[1].params = merged
+            if spec.description:
+                hit[1].description = spec.description
+            hit[1].locked = hit[1].locked or spec.locked
+        if len(groups) > 127:
+            raise ValueError("more than 127 groups")
+        recs: list[_Rec] = []
+        for gid, (gname, spec) in enumerate(groups, start=1):
+            recs.append(_Rec("group", gname.encode("ascii"), gid, spec.locked,
+                             _text(spec.description)))
+            for pname, v in spec.params.items():
+                recs.extend(_make_params(pname, v, gid))
+        return recs
+
+    def _section_bytes(self, frames: int) -> bytes:
+        return _section(self.fmt, self._records(frames), self._blocks)
+
+    def _header_bytes(self, frames: int) -> bytes:
+        last = min(self.first_frame + frames - 1, 65535) if frames else 0
+        first = min(self.first_frame, 65535)
+        return _header(self.fmt, P=self.P, AS=self.A * self.S, first=first, last=last,
+                       max_gap=self.max_gap, scale=self.scale, data_start=self.data_start,
+                       S=self.S, rate=self.point_rate, events=self.events)
+
+    # -- frames ----------------------------------------------------------------------------
+    def _encode(self, points: Any, residuals: Any, camera_masks: Any, analogs: Any) -> bytes:
+        P, A, S = self.P, self.A, self.S
+        if points is None:
+            if P:
+                raise ValueError(f"points are required ({P} points per frame)")
+            if analogs is None:
+                raise ValueError("nothing to write: no points and no analogs")
+            an = np.asarray(analogs)
+            if an.ndim != 2 or an.shape[1] != A or an.shape[0] % max(S, 1):
+                raise ValueError(f"analogs must have shape (n*{S}, {A}), not {an.shape}")
+            n = an.shape[0] // S
+            pts = np.zeros((n, 0, 3))
+        else:
+            pts = np.asarray(points, dtype=np.float64)
+            if pts.ndim == 2 and P:
+                pts = pts[None]
+            if pts.ndim != 3 or pts.shape[1:] != (P, 3):
+                raise ValueError(f"points must have shape (n, {P}, 3), not {pts.shape}")
+            n = pts.shape[0]
+        invalid = ~np.isfinite(pts).all(axis=2)
+        ascale = abs(self.scale)
+        if residuals is None:
+            res = np.zeros((n, P), np.int64)
+        else:
+            r = np.asarray(residuals, dtype=np.float64).reshape(n, P)
+            r = np.where(invalid | np.isnan(r), 0.0, r)
+            q = np.round(r / ascale)
+            if q.size and (q.min() < 0 or q.max() > 255):
+                raise ValueError("residuals must lie in 0..255 units of |scale| "
+                                 f"(|scale| = {ascale:g})")
+            res = q.astype(np.int64)
+        if camera_masks is None:
+            cam = np.zeros((n, P), np.int64)
+        else:
+            cam = np.asarray(camera_masks).reshape(n, P).astype(np.int64)
+            cam = np.where(invalid, 0, cam)
+            if cam.size and (cam.min() < 0 or cam.max() > 127):
+                raise ValueError("camera masks have 7 bits (0..127)")
+        w4 = np.where(invalid, -1, (cam << 8) | res)
+        if A:
+            if analogs is None:
+                raise ValueError(f"analogs are required ({A} channels)")
+            an = np.asarray(analogs, dtype=np.float64)
+            if an.shape != (n * S, A):
+                raise ValueError(f"analogs must have shape ({n * S}, {A}), not {an.shape}")
+            an = an.reshape(n, S * A)
+        else:
+            an = np.zeros((n, 0))
+        if self.storage == "int":
+            coords = np.where(invalid[..., None], 0.0, pts)
+            q = np.round(coords / self.scale)
+            if q.size and (q.min() < -32768 or q.max() > 32767):
+                raise ValueError(f"coordinates overflow int16 with scale {self.scale:g}")
+            block = np.empty((n, P, 4), np.int64)
+            block[..., :3] = q
+            block[..., 3] = w4
+            aq = np.round(an)
+            lo, hi = (0, 65535) if self._analog_unsigned else (-32768, 32767)
+            if aq.size and (not np.all(np.isfinite(aq)) or aq.min() < lo or aq.max() > hi):
+                raise ValueError(f"integer analog samples must lie in {lo}..{hi}")
+            words = np.concatenate([block.reshape(n, 4 * P), aq.astype(np.int64)], axis=1)
+            return _u16_bytes(self.fmt, words)
+        block = np.empty((n, P, 4), np.float32)
+        block[..., :3] = np.where(invalid[..., None], 0.0, pts)
+        block[..., 3] = w4
+        if an.size and not np.all(np.isfinite(an)):
+            raise ValueError("analog samples must be finite")
+        words = np.concatenate([block.reshape(n, 4 * P), an.astype(np.float32)], axis=1)
+        return self.fmt.encode_reals(words)
+
+    def write_frames(self, points: Any = None, residuals: Any = None, camera_masks: Any = None,
+                     analogs: Any = None) -> int:
+        """Append ``n`` frames; returns the total number of frames written so far."""
+        if self._closed:
+            raise ValueError("writer is closed")
+        data = self._encode(points, residuals, camera_masks, analogs)
+        fb = (4 * self.P + self.A * self.S) * (2 if self.storage == "int" else 4)
+        n = len(data) // fb if fb else (0 if points is None else np.asarray(points).shape[0])
+        self._fh.write(data)
+        self.frames += n
+        return self.frames
+
+    def _write_raw_frames(self, data: bytes, n: int) -> None:
+        self._fh.write(data)
+        self.frames += n
+
+    def close(self) -> None:
+        """Pad, then patch header and parameter section with the final frame count."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            fb = (4 * self.P + self.A * self.S) * (2 if self.storage == "int" else 4)
+            end = (self.data_start - 1) * BLOCK + self.frames * fb
+            if self.pad and end % BLOCK:
+                self._fh.write(b"\0" * (BLOCK - end % BLOCK))
+            if self._seekable:
+                pos = self._fh.tell()
+                self._fh.seek(self._start)
+                self._fh.write(self._header_bytes(self.frames))
+                self._fh.write(self._section_bytes(self.frames))
+                self._fh.seek(pos)
+            elif self.frames != self.n_frames_hint:
+                raise ValueError(f"{self.frames} frames written but n_frames={self.n_frames_hint} "
+                                 "was declared on a non-seekable target")
+            self._fh.flush()
+        finally:
+            if self._owns:
+                self._fh.close()
+
+    def __enter__(self) -> "Writer":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None and self._owns:
+            self._closed = True
+            self._fh.close()
+            return
+        self.close()
+
+
+def _chunk_frames(frame_values: int, target_bytes: int = 8 << 20) -> int:
+    return max(1, target_bytes // max(1, frame_values * 8))
+
+
+def write(target: Any, points: Any = None, *, residuals: Any = None, camera_masks: Any = None,
+          analogs: Any = None, point_labels: Sequence[str] | None = None,
+          analog_labels: Sequence[str] | None = None, point_rate: float,
+          analog_rate: float | None = None, storage: str = "float", scale: float | None = None,
+          processor: str = "intel", parameters: Mapping[str, Any] | None = None,
+          events: Iterable[Any] | None = None, **options: Any) -> None:
+    """Write a whole capture. See the module documentation for the encoding rules.
+
+    ``points`` ``(F, P, 3)`` (NaN = invalid; may be ``None`` for analog-only
+    files), ``analogs`` ``(F*S, A)`` stored values. Integer storage without a
+    ``scale`` picks ``max|x| / 32000``. Extra ``options`` go to :class:`Writer`
+    (``first_frame``, ``long_frames``, ``max_gap``, ``pad``,
+    ``analog_samples_per_frame``).
+    """
+    pts = None if points is None else np.asarray(points)
+    an = None if analogs is None else np.asarray(analogs)
+    if an is not None and an.ndim == 1:
+        an = an[:, None]
+    A = 0 if an is None else an.shape[1]
+    S = options.pop("analog_samples_per_frame", None)
+    if pts is not None:
+        if pts.ndim != 3 or pts.shape[2] != 3:
+            raise ValueError(f"points must have shape (frames, points, 3), not {pts.shape}")
+        F, P = pts.shape[0], pts.shape[1]
+        if A and S is None:
+            if F == 0:
+                S = None
+            elif an.shape[0] % F:
+                raise ValueError(f"{an.shape[0]} analog rows are not a multiple of {F} frames")
+            else:
+                S = an.shape[0] // F
+    else:
+        P = 0
+        if an is None:
+            raise ValueError("give points and/or analogs")
+        if S is None:
+            r = (analog_rate or point_rate) / point_rate
+            S = int(round(r))
+        F = an.shape[0] // S if S else 0
+    if storage == "int" and scale is None:
+        m = float(np.nanmax(np.abs(np.where(np.isfinite(pts), pts, np.nan)))) \
+            if pts is not None and pts.size and np.isfinite(pts).any() else 0.0
+        scale = m / 32000.0 if m > 0 else 0.1
+    with Writer(target, n_points=P, n_analog=A, analog_samples_per_frame=S,
+                analog_rate=analog_rate, point_rate=point_rate, storage=storage, scale=scale,
+                processor=processor, parameters=parameters, events=events,
+                point_labels=point_labels, analog_labels=analog_labels, n_frames=F,
+                **options) as w:
+        step = _chunk_frames(4 * P + A * w.S)
+        for i in range(0, F, step):
+            j = min(F, i + step)
+            w.write_frames(None if pts is None else pts[i:j],
+                           None if residuals is None else np.asarray(residuals)[i:j],
+                           None if camera_masks is None else np.asarray(camera_masks)[i:j],
+                           None if an is None else an[i * w.S:j * w.S])
+
+
+# -- copy ----------------------------------------------------------------------------------
+def _recode_words(raw: bytes, src: NumberFormat, dst: NumberFormat, kind: int) -> bytes:
+    if src.name == dst.name or kind in (-1, 1) or not raw:
+        return raw
+    if kind == 2:
+        return np.frombuffer(raw, dtype=src.uint16).astype(dst.uint16).tobytes()
+    vals, _reserved = src.reals(raw)
+    return dst.encode_reals(vals)
+
+
+def copy(src: Any, dst: Any, *, processor: str | None = None, pad: bool = False) -> None:
+    """Losslessly re-encode ``src`` into ``dst``.
+
+    Every parameter and group record is re-written in its original order (also
+    duplicates, orphans and parameters the reader does not interpret) with its
+    raw name, group id, type, dims, value bytes, description and locked flag;
+    only ``POINT:DATA_START`` is updated. The header keeps its stated values
+    (frames, scale, rate, events...) except the parameter and data pointers.
+    The data are the ``f.frame_count`` frames the reader resolves. With the
+    same processor (default) all value bytes are copied verbatim; with another
+    ``processor`` integers are byte-swapped and reals re-encoded (a DEC
+    reserved operand becomes NaN; VAX cannot hold NaN/inf, which raises
+    ``ValueError``).
+    """
+    from .file import open as c3d_open
+
+    with c3d_open(src, mode="lenient") as f:
+        sfmt = FORMATS[f.processor]
+        dfmt = FORMATS[processor or f.processor]
+        index = f.parameter_index
+        layout = f.layout
+        h = f.header
+        recs: list[_Rec] = []
+        data_start_recs: list[_Rec] = []
+        group_ids = {}
+        for ref in index.walk.records:
+            desc = index._bytes(ref.desc_offset, ref.desc_size)
+            if ref.kind == "group":
+                recs.append(_Rec("group", bytes(ref.name_raw), ref.group_id, ref.locked, desc))
+                group_ids[ref.group_id] = ref.key
+                continue
+            raw = index._bytes(ref.data_offset, ref.data_size)
+            r = _Rec("param", bytes(ref.name_raw), ref.group_id, ref.locked, desc, ref.type,
+                     tuple(ref.dims), None, _recode_words(raw, sfmt, dfmt, ref.type))
+            recs.append(r)
+            if ref.key == "DATA_START" and ref.type == 2 and ref.data_size >= 2:
+                data_start_recs.append(r)
+        data_recs = [r for r in data_start_recs if group_ids.get(r.gid) == "POINT"]
+        section = _section(dfmt, recs) if recs else bytes([1, 0x50, 1, dfmt.code]).ljust(
+            BLOCK, b"\0")
+        blocks = len(section) // BLOCK
+        data_start = 2 + blocks
+        for r in data_recs:
+            rest = r.raw[2:]
+            r.raw = _u16_bytes(dfmt, [data_start]) + rest
+        if data_recs:
+            section = _section(dfmt, recs, blocks)
+        if sfmt.name == dfmt.name:
+            hb = bytearray(f._source.read(0, BLOCK, "header"))
+            hb[0] = 2
+            hb[16:18] = _u16_bytes(dfmt, [data_start])
+            header = bytes(hb)
+        else:
+            events = [(e.label.encode("latin-1")[:4].ljust(4, b" "), e.time, e.display)
+                      for e in h.events]
+            header = _header(dfmt, P=h.point_count, AS=h.analog_per_frame,
+                             first=h.first_frame, last=h.last_frame, max_gap=h.max_gap,
+                             scale=h.scale, data_start=data_start,
+                             S=h.analog_samples_per_frame, rate=h.frame_rate, events=events,
+                             label_range_key=h.label_range_key,
+                             label_range_block=h.label_range_block,
+                             event_key=h.event_label_key)
+        fh, owns = _open_target(dst)
+        try:
+            fh.write(header)
+            fh.write(section)
+            fb = layout.frame_bytes
+            n = layout.frame_count if layout.data_start_block > 0 else 0
+            written = 0
+            if fb and n:
+                step = max(1, (4 << 20) // fb)
+                kind = 2 if layout.storage == "int" else 4
+                for i in range(0, n, step):
+                    j = min(n, i + step)
+                    raw = f._source.read(layout.frame_offset(i), (j - i) * fb, "frames")
+                    fh.write(_recode_words(raw, sfmt, dfmt, kind))
+                    written += (j - i) * fb
+            end = data_start * 0 + (data_start - 1) * BLOCK + written
+            if pad and end % BLOCK:
+                fh.write(b"\0" * (BLOCK - end % BLOCK))
+            fh.flush()
+        finally:
+            if owns:
+                fh.close()
