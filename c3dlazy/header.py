@@ -138,8 +138,9 @@ def read_header(source, sink: Diagnostics) -> tuple[Header, NumberFormat, Parame
     else:
         size_known = size
     if size_known < 2:
-        raise NotC3DError(f"{size_known} bytes cannot hold a C3D header", code="NOT_C3D",
-                          where="header word 1", offset=0)
+        # 9.2 #1: the size check comes first; without byte 1 there is no key to test either
+        raise NotC3DError(f"{size_known} bytes cannot hold a C3D header", code="FILE_TOO_SMALL",
+                          where="header", offset=0)
     first = source.read(0, 2, "header word 1")
     pb, key = first[0], first[1]
     if key != KEY:
