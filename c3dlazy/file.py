@@ -178,6 +178,10 @@ class C3DFile:
         d["unsigned_evidence"] = [e.as_dict() for e in self._engine.evidence]
         return MappingProxyType(d)
 
+    def unsigned_value(self, key: str) -> np.ndarray:
+        """``f[key]`` with counts/indices/flags read unsigned where the file needs it (7.2)."""
+        return self._engine.values(self._index.get(key))
+
     @property
     def unsigned(self) -> UnsignedEngine:
         """``is_unsigned`` and the ``evidence`` list of every signed/unsigned decision."""

@@ -136,7 +136,12 @@ def _count(index: ParameterIndex, key: str, engine: UnsignedEngine, sink: Diagno
             return None, p
         return int(fv), p
     bits = 8 if p.type_code == 1 else 16
-    return engine.count(p.key if word == 0 else f"{p.key}[{word}]", int(v), bits=bits), p
+    n = engine.count(p.key if word == 0 else f"{p.key}[{word}]", int(v), bits=bits)
+    if n < 0:      # only with unsigned=False: a negative count cannot be used
+        sink.report("PARAM_VALUE_INVALID", p.key, f"{p.key} = {n} is negative (unsigned=False)",
+                    raw=n, chosen="ignored")
+        return None, p
+    return n, p
 
 
 def _real(index: ParameterIndex, key: str, sink: Diagnostics) -> float | None:
@@ -210,14 +215,30 @@ def _frame_candidates(c: _Ctx) -> tuple[dict[str, int], list[str], dict[str, Any
             bits = 8 if frames_p.type_code == 1 else 16
             signed = int(raw)
             saturated = bits == 16 and signed == -1
+            if saturated and eng.override is not False:
+                eng.record(frames_p.key, 0xFFFF, -1, 65535,
+                           "-1 = 65535: saturated 16-bit count, other sources decide")
             if saturated and ("long" in cands or "trial" in cands):
                 info["frames_saturated"] = True
             elif saturated and h.last_frame == 65535:
                 info["frames_saturated"] = True      # "look elsewhere": the file size decides
             else:
-                cands["frames"] = eng.count(frames_p.key, signed, bits=bits)
+                v = eng.count(frames_p.key, signed, bits=bits)
+                if v >= 0:
+                    cands["frames"] = v
+                else:
+                    sink.report("PARAM_VALUE_INVALID", frames_p.key,
+                                f"POINT:FRAMES = {v} is negative (unsigned=False); ignored",
+                                raw=v, chosen="ignored")
+    saturated = info.get("frames_saturated", False)
     if h.last_frame >= h.first_frame and (h.last_frame or h.first_frame):
-        cands["header"] = h.last_frame - h.first_frame + 1
+        if saturated and h.last_frame == 65535 and "long" not in cands \
+                and "trial" not in cands:
+            # POINT:FRAMES = -1 and the header range saturated at 65535: both say "more
+            # than fits in 16 bits"; only the file size can tell (ezc3d's encoding, 6.1)
+            info["header_saturated"] = True
+        else:
+            cands["header"] = h.last_frame - h.first_frame + 1
     order = ["long"]
     if frames_real:
         order.append("frames")
@@ -257,6 +278,8 @@ def _trial_range(c: _Ctx) -> tuple[int, int] | None:
                                 rule="TRIAL words are defined unsigned")
             hi = c.engine.count(f"{p.key}[1]", int(flat[1]), bits=bits,
                                 rule="TRIAL words are defined unsigned")
+        if lo < 0 or hi < 0:       # unsigned=False
+            return None
         out.append(lo + 65536 * hi)
     return out[0], out[1]
 
@@ -348,6 +371,13 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
     pb = h.parameter_block
     params_end = index.walk.end if index.walk.records else 0
 
+    # header words are unsigned by definition; >= 0x8000 marks an unsigned file (7.2)
+    for word, value in ((2, h.point_count), (3, h.analog_per_frame), (4, h.first_frame),
+                        (5, h.last_frame), (6, h.max_gap), (9, h.data_start),
+                        (10, h.analog_samples_per_frame), (151, h.event_count)):
+        if value >= 0x8000 and engine.override is not False:
+            engine.record(f"header word {word}", value, value - 0x10000, value,
+                          "header words are unsigned 16-bit")
     # -- points ----------------------------------------------------------------
     p_par, _ = _count(index, "POINT:USED", engine, sink)
     P = p_par if p_par is not None else h.point_count
@@ -492,6 +522,17 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
         elif finfo.get("frames_saturated"):
             F, frame_source = 65535, "saturated POINT:FRAMES"
     else:
+        trial = finfo.get("trial")
+        if "trial" in cands and cands["trial"] > cap and trial is not None:
+            # the guide prints the TRIAL multiplier as 65535; some writers copied it (6.1)
+            lo, hi = trial
+            alt = (hi // 65536 * 65535 + hi % 65536) - (lo // 65536 * 65535 + lo % 65536) + 1
+            if alt != cands["trial"] and 0 < alt <= cap:
+                sink.report("TRIAL_MULTIPLIER_65535", "TRIAL:ACTUAL_END_FIELD",
+                            f"TRIAL range gives {cands['trial']} frames with the 65536 "
+                            f"multiplier, which do not fit; the 65535 multiplier gives {alt}, "
+                            "which do", raw=cands["trial"], chosen=alt)
+                cands["trial"] = alt
         fitting = [k for k in order if cands[k] <= cap]
         if order and cands[order[0]] > cap:
             sink.report("FRAMES_EXCEEDS_FILE", f"frame count ({order[0]})",
@@ -501,7 +542,8 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
         if fitting:
             frame_source = fitting[0]
             F = cands[frame_source]
-        elif finfo.get("frames_saturated") and not order:
+        elif finfo.get("frames_saturated") and not fitting and not any(
+                k in cands for k in ("long", "trial", "frames")):
             F, frame_source = cap, "file size (POINT:FRAMES saturated)"
             sink.report("FRAMES_SATURATED", "POINT:FRAMES",
                         f"POINT:FRAMES = -1 (saturated) with header last frame 65535; the file "
@@ -570,6 +612,7 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
         "frame_count_candidates": cands,
         "frame_count_cap": cap,
         "analog_format": "signed" if analog_signed else "unsigned",
+        "residual_word": "int16" if storage == "int" else "real converted to a 16-bit word",
     })
     layout = FrameLayout(
         processor=fmt.name, storage=storage, point_count=P, analog_channel_count=A,

@@ -14,9 +14,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from .errors import Diagnostics, Severity
 
-__all__ = ["Evidence", "UnsignedEngine"]
+__all__ = ["Evidence", "UnsignedEngine", "UNSIGNED_FIELDS"]
+
+#: integer parameters whose entries are counts, indices, block or frame numbers, colours or
+#: flags (C3D-FORMAT.md 7.2): a negative signed reading can only mean the unsigned value.
+UNSIGNED_FIELDS = frozenset({
+    "POINT:USED", "ANALOG:USED", "ROTATION:USED", "FORCE_PLATFORM:USED", "EVENT:USED",
+    "EVENT_CONTEXT:USED", "SUBJECTS:USED", "POINT:FRAMES", "POINT:DATA_START",
+    "ROTATION:DATA_START", "TRIAL:ACTUAL_START_FIELD", "TRIAL:ACTUAL_END_FIELD",
+    "FORCE_PLATFORM:CHANNEL", "FORCE_PLATFORM:ZERO", "EVENT_CONTEXT:COLOURS",
+    "EVENT:GENERIC_FLAGS", "ANALOG:BITS",
+})
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,6 +76,29 @@ class UnsignedEngine:
         chosen = signed + wrap
         self.record(field, signed % wrap, signed, chosen, rule)
         return chosen
+
+    def values(self, param) -> np.ndarray:
+        """Integer values of ``param`` with the 7.2 rule applied when it is a count/index field.
+
+        Returns an int64 array of shape ``param.dims`` (Fortran order; 0-d for scalars).
+        Fields outside :data:`UNSIGNED_FIELDS` come back as stored.
+        """
+        arr = np.asarray(param.value)
+        if param.type_code not in (1, 2):
+            return arr
+        out = arr.astype(np.int64)
+        if param.key in UNSIGNED_FIELDS and self.override is not False:
+            neg = out < 0
+            if neg.any():
+                wrap = 256 if param.type_code == 1 else 65536
+                flat_signed = out[neg]
+                out = np.where(neg, out + wrap, out)
+                self.record(f"{param.key} ({int(neg.sum())} entries)",
+                            int(flat_signed[0]) % wrap, int(flat_signed[0]),
+                            int(flat_signed[0]) + wrap, "negative count/index/flag cannot be meant")
+        elif self.override is True:
+            out = np.where(out < 0, out + (256 if param.type_code == 1 else 65536), out)
+        return out
 
     def record(self, field: str, raw: int, signed: int, chosen: int, rule: str) -> None:
         self.evidence.append(Evidence(field, raw, signed, chosen, rule))
