@@ -128,10 +128,12 @@ class Diagnostics:
     #: without bound (each record is still counted).
     MAX_RECORDS = 10_000
 
-    def __init__(self, mode: str = "strict") -> None:
+    def __init__(self, mode: str = "strict", max_records: int | None = None) -> None:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, not {mode!r}")
         self.mode = mode
+        if max_records is not None:
+            self.MAX_RECORDS = max_records
         self._records: list[Diagnostic] = []
         self.dropped = 0
 

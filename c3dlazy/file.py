@@ -457,8 +457,7 @@ def open(source: SourceLike, mode: str = "strict", limits: Limits | None = None,
         exception type escapes for any input bytes.
     """
     limits = limits or Limits()
-    sink = Diagnostics(mode)
-    sink.MAX_RECORDS = limits.max_diagnostics
+    sink = Diagnostics(mode, limits.max_diagnostics)
     engine = UnsignedEngine(unsigned, sink)
     name = os.fspath(source) if isinstance(source, (str, os.PathLike)) else \
         getattr(source, "name", f"<{type(source).__name__}>")
