@@ -494,7 +494,7 @@ class Writer:
     def _records(self, frames: int, data_start: int | None = None) -> list[_Rec]:
         data_start = self.data_start if data_start is None else data_start
         first = self.first_frame
-        last = first + frames - 1 if frames else first
+        last = first + frames - 1
         A = self.A
         std: dict[str, dict[str, Any]] = {
             "POINT": {
@@ -522,13 +522,17 @@ class Writer:
                 "LABELS": ParamSpec(self._analog_labels, "char", "Analog labels"),
                 "DESCRIPTIONS": ParamSpec([""] * A, "char", "Analog descriptions"),
             },
-            "TRIAL": {
+            "TRIAL": {} if not frames else {
                 "ACTUAL_START_FIELD": ParamSpec(np.array([first & 0xFFFF, first >> 16]), "int",
                                                 "First frame (low word, high word)"),
                 "ACTUAL_END_FIELD": ParamSpec(np.array([last & 0xFFFF, last >> 16]), "int",
                                               "Last frame (low word, high word)"),
             },
         }
+        if self.storage == "int":
+            # explicit, so no reader has to guess the signedness of the samples (5.5, 7.2)
+            std["ANALOG"]["FORMAT"] = ParamSpec("UNSIGNED" if self._analog_unsigned else "SIGNED",
+                                                "char", "Integer analog sample format")
         if self.long_frames:
             std["POINT"]["LONG_FRAMES"] = ParamSpec(np.float32(frames), "float",
                                                     "Number of frames", True)
@@ -842,7 +846,7 @@ def copy(src: Any, dst: Any, *, processor: str | None = None, pad: bool = False)
                     raw = f._source.read(layout.frame_offset(i), (j - i) * fb, "frames")
                     fh.write(_recode_words(raw, sfmt, dfmt, kind))
                     written += (j - i) * fb
-            end = data_start * 0 + (data_start - 1) * BLOCK + written
+            end = (data_start - 1) * BLOCK + written
             if pad and end % BLOCK:
                 fh.write(b"\0" * (BLOCK - end % BLOCK))
             fh.flush()
