@@ -13,6 +13,7 @@ from .header import Header, HeaderEvent
 from .layout import FrameLayout
 from .limits import Limits
 from .parameters import Group, Parameter, ParameterNotFound
+from .writer import ParamSpec, Writer, copy, write
 
 __version__ = "0.1.0"
 
@@ -20,5 +21,5 @@ __all__ = [
     "open", "C3DFile", "Limits", "Header", "HeaderEvent", "FrameLayout", "Group", "Parameter",
     "C3DError", "NotC3DError", "TruncatedError", "InvalidHeaderError", "InvalidParameterError",
     "InvalidDataError", "LimitExceededError", "ParameterNotFound", "Diagnostic", "Severity",
-    "__version__",
+    "write", "Writer", "copy", "ParamSpec", "__version__",
 ]
