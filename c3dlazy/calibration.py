@@ -89,7 +89,7 @@ def analog_calibration(index: ParameterIndex, layout: FrameLayout, sink: Diagnos
             engine.record(f"ANALOG:OFFSET[{c}]", int(unsigned_vals[c]), int(signed[c]),
                           int(unsigned_vals[c]), "analog: ANALOG:FORMAT is UNSIGNED")
         offset[neg] = unsigned_vals[neg]
-    elif A and sample is not None and sample.size:
+    elif A and sample is not None and sample.size and not _format_says_signed(index):
         raw = decode_raw_analogs(layout, sample).astype(np.float64)
         med = np.median(raw, axis=0) if raw.size else np.zeros(A)
         for c in np.nonzero(neg)[0]:
@@ -116,8 +116,14 @@ def analog_calibration(index: ParameterIndex, layout: FrameLayout, sink: Diagnos
         if layout.storage == "int":
             for c in range(A):
                 col = raw[:, c]
+                # 7.2 wrap-around: the signed samples jump between near +32767 and near
+                # -32768 *and* the channel lives near that wrap point (|signed| mostly above
+                # 16384, i.e. uint16 codes around 32768). A signed channel whose values merely
+                # overflow int16 now and then (sample_25/analogfpscale04i.c3d channel 3,
+                # values to -48401 in its float twin) also jumps, but sits near 0 and must
+                # stay signed.
                 wraps = col.size > 1 and (col.max() > 16384) and (col.min() < -16384) and \
-                    np.any(np.abs(np.diff(col)) > 32768)
+                    np.any(np.abs(np.diff(col)) > 32768) and np.median(np.abs(col)) > 16384
                 low_vs_offset = col.size and col.min() <= -16384 and unsigned_vals[c] > 16384 \
                     and np.median(col) <= -16384
                 if wraps or low_vs_offset:
@@ -140,6 +146,15 @@ def analog_calibration(index: ParameterIndex, layout: FrameLayout, sink: Diagnos
         offset[neg] = unsigned_vals[neg]
     return AnalogCalibration(offset=offset, factor=scale * gen,
                              unsigned=channel_unsigned if channel_unsigned.any() else None)
+
+
+def _format_says_signed(index: ParameterIndex) -> bool:
+    """ANALOG:FORMAT present and SIGNED: the data heuristics of 7.2 (which are for files
+    *without* FORMAT) must not override what the file states."""
+    p = index.find("ANALOG:FORMAT")
+    if p is None or p.type_code != -1:
+        return False
+    return "".join(p.strings).strip().upper() == "SIGNED"
 
 
 def _ev(field: str, raw, signed, chosen, rule: str):

@@ -69,6 +69,7 @@ class PointDecoder:
             invalid = w4 < 0
             word = w4 & 0xFFFF
             unknown = None
+            finite = None          # int16 coordinates are always finite
             xyz = None
             if want_xyz:
                 xyz = raw_points[..., :3].astype(np.float32)
@@ -82,8 +83,13 @@ class PointDecoder:
                 # Intel/MIPS: the coordinates are copied exactly once, here.
                 xyz = raw_points[..., :3].astype(np.float32) if want_xyz else None
                 w4f = raw_points[..., 3].astype(np.float32)
-            finite = np.isfinite(w4f)
-            in_range = finite & (w4f > -32769.0) & (w4f < 65536.0)
+            # 5.4: NaN/inf coordinates are missing whatever W4 says; decided from the stored
+            # coordinates so points, residuals and camera masks agree on validity even when
+            # only one of them is decoded.
+            coords = vals[..., :3] if self.layout.processor == "dec" else raw_points[..., :3]
+            finite = np.isfinite(coords).all(axis=-1)
+            w4_finite = np.isfinite(w4f)
+            in_range = w4_finite & (w4f > -32769.0) & (w4f < 65536.0)
             unknown = ~in_range
             safe = np.where(in_range, w4f, 0.0)
             word = np.trunc(safe).astype(np.int64) & 0xFFFF
@@ -110,8 +116,8 @@ class PointDecoder:
                                    f"{int(odd.sum())} points at (0,0,0) with fourth word 32767 "
                                    "treated as invalid", 32767, "invalid")
         missing = invalid
-        if xyz is not None:
-            bad_xyz = ~np.isfinite(xyz).all(axis=-1)
+        if finite is not None:
+            bad_xyz = ~finite
             if bad_xyz.any():
                 newly = bad_xyz & ~invalid
                 if newly.any():
@@ -119,6 +125,7 @@ class PointDecoder:
                                f"{int(newly.sum())} points flagged valid have non-finite "
                                "coordinates; read as missing", "nan", "missing", Severity.INFO)
                 missing = invalid | bad_xyz
+        if xyz is not None:
             xyz[missing] = np.nan
         res = cam = None
         if want_res:
