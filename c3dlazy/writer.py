@@ -18,8 +18,8 @@ Header words 4/5 hold ``first_frame`` and ``min(first_frame + F - 1, 65535)``.
 ``POINT:FRAMES`` is an integer (the unsigned 16-bit pattern above 32767) while
 ``F < 65535`` and a real from 65535 on (``-1``/65535 as an integer is the
 "saturated" marker of 7.2, so it is avoided). ``TRIAL:ACTUAL_START_FIELD`` /
-``ACTUAL_END_FIELD`` always hold the first and last frame numbers as two
-unsigned words (low, high); ``long_frames=True`` adds ``POINT:LONG_FRAMES``
+``ACTUAL_END_FIELD`` hold the first and last frame numbers as two unsigned
+words (low, high; omitted for an empty file); ``long_frames=True`` adds ``POINT:LONG_FRAMES``
 (real). ``LABELS``/``DESCRIPTIONS``/``UNITS``/``SCALE``/``OFFSET`` with more
 than 255 entries (any 1-D list value, in fact) continue in ``NAME2``,
 ``NAME3``... (8.1).
@@ -35,6 +35,8 @@ Data (5.1-5.5)
 * residuals ``(F, P)`` are in the coordinate units (like the reader's
   ``f.residuals``) and are stored as ``round(r / |scale|)`` (0-255); NaN
   means 0. Camera masks ``(F, P)`` are 0-127.
+* integer files also get ``ANALOG:FORMAT = "SIGNED"`` (unless the caller gives
+  ``"UNSIGNED"``, which allows samples 0..65535).
 * analogs ``(F*S, A)`` are the **stored raw values**. Unless the caller gives
   ``ANALOG:SCALE``/``OFFSET``/``GEN_SCALE`` in ``parameters``, the writer
   stores ``SCALE = 1``, ``OFFSET = 0``, ``GEN_SCALE = 1`` so stored ==
@@ -52,7 +54,6 @@ parameter section with the final counts. A non-seekable target needs
 
 from __future__ import annotations
 
-import io
 import math
 import os
 from dataclasses import dataclass, field

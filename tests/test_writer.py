@@ -392,7 +392,8 @@ def test_byte_layout(processor, storage):
     end = recs[-1][0] + 2 + abs(recs[-1][1]) + recs[-1][4]
     assert end + 1 <= 512 + blocks * 512          # the terminator byte is inside the section
     assert data[end] == 0
-    assert (end - 512 + 2) > (blocks - 1) * 512   # block count is minimal
+    # block count is minimal, up to the 2 bytes reserved for a real POINT:FRAMES (streaming)
+    assert (end - 512 + 2 + 2) > (blocks - 1) * 512
     with _open(data) as f:
         assert int(f["POINT:DATA_START"]) == data_start
         fb = (4 * 4 + 3 * 5) * (2 if storage == "int" else 4)
@@ -522,3 +523,8 @@ def test_full_range_signed_analogs_lenient():
     with _open(out.getvalue(), "lenient") as f:
         assert f["ANALOG:FORMAT"] == "SIGNED"
         assert np.array_equal(np.asarray(f.analogs[:]), an)
+
+
+def test_package_exports():
+    assert c3dlazy.write is write and c3dlazy.Writer is Writer and c3dlazy.copy is copy
+    assert {"write", "Writer", "copy"} <= set(c3dlazy.__all__)
