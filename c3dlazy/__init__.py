@@ -23,5 +23,3 @@ __all__ = [
     "InvalidDataError", "LimitExceededError", "ParameterNotFound", "Diagnostic", "Severity",
     "write", "Writer", "copy", "ParamSpec", "__version__",
 ]
-from .writer import write, Writer, copy  # noqa: E402
-__all__ += ["write", "Writer", "copy"]
