@@ -280,7 +280,7 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
             break
         pos = next_pos  # always > pos: target > off_pos > pos
 
-    if last_end > soft:
+    if records and last_end > soft:
         sink.report("PARAM_BLOCK_COUNT_SHORT", "parameter section byte 2",
                     f"records extend to byte {last_end}, past the {max(0, soft - base) // BLOCK} "
                     f"declared blocks (ending at byte {soft})", raw=(soft - base) // BLOCK,
@@ -632,16 +632,20 @@ class ParameterIndex:
                 self.sink.report("DUPLICATE_PARAM", p.key,
                                  f"{p.key} appears again at byte {ref.offset}; the last one wins "
                                  f"(earlier at byte {old.offset} kept in .duplicates)",
-                                 raw=old.offset, chosen=ref.offset, severity=Severity.INFO,
+                                 raw=old.offset, chosen=ref.offset,
+                                 severity=Severity.WARN if self.sink.strict else Severity.INFO,
                                  offset=ref.offset)
             grp.parameters[pkey] = p
             self._params[f"{grp.key}:{pkey}"] = p
-        odd = [r.name for r in self.walk.records if not re.fullmatch(r"[A-Za-z0-9_]+", r.name)]
+        # 3.10: A-Z 0-9 _, not starting with a digit or _ (lower case is tolerated). Others are
+        # accepted: strict with a warning, lenient with INFO (9.2 #8, 9.3).
+        odd = [r.name for r in self.walk.records
+               if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", r.name.rstrip(" "))]
         if odd:
             self.sink.report("NAME_CHARSET", "parameter section",
                              f"{len(odd)} names use characters outside A-Z 0-9 _ (e.g. "
                              f"{odd[0]!r}); accepted", raw=odd[:10], chosen="accepted",
-                             severity=Severity.INFO)
+                             severity=Severity.WARN if self.sink.strict else Severity.INFO)
 
     # -- look-ups -------------------------------------------------------------
     def _report_once(self, code: str, where: str, message: str, raw: Any, chosen: Any) -> None:

@@ -215,8 +215,17 @@ class FileSource:
                     got += len(part)
                 data = b"".join(chunks)
             else:
+                # raw file objects may return short reads before the end: loop
                 self._file.seek(offset)
-                data = self._file.read(n)
+                chunks = []
+                got = 0
+                while got < n:
+                    part = self._file.read(n - got)
+                    if not part:
+                        break
+                    chunks.append(part)
+                    got += len(part)
+                data = b"".join(chunks)
         except (OSError, ValueError) as exc:
             raise TruncatedError(f"read of {what} failed: {exc}", code="TRUNCATED", where=what,
                                  offset=offset) from None
@@ -252,8 +261,10 @@ class StreamSource:
     kind = "stream"
     CHUNK = 64 * 1024
 
-    def __init__(self, stream: BinaryIO, *, max_buffer: int = 64 * 1024 * 1024) -> None:
+    def __init__(self, stream: BinaryIO, *, max_buffer: int = 64 * 1024 * 1024,
+                 owns: bool = False) -> None:
         self._stream = stream
+        self._owns = owns       # close the stream too (c3dlazy opened it from a path)
         self._buf = bytearray()
         self._base = 0          # file offset of self._buf[0]
         self._eof = False
@@ -345,6 +356,9 @@ class StreamSource:
 
     def close(self) -> None:
         self._buf = bytearray()
+        if self._owns:
+            self._owns = False
+            self._stream.close()
 
     def __repr__(self) -> str:
         return f"<StreamSource at byte {self.available}{' eof' if self._eof else ''}>"
@@ -361,7 +375,7 @@ def make_source(source: SourceLike, backend: str | None = None, *,
                 return FileSource(source), True
             if backend == "stream":
                 return StreamSource(open(os.fspath(source), "rb"),
-                                    max_buffer=max_stream_buffer), True
+                                    max_buffer=max_stream_buffer, owns=True), True
             return MmapSource(source), True
         except FileNotFoundError:
             raise

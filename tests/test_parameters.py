@@ -596,3 +596,39 @@ def test_scalar_extraction_strict_raises(case: str) -> None:
     with pytest.raises(c3dlazy.C3DError) as info:
         c3dlazy.open(data, mode="strict")
     assert info.value.code in ("PARAM_VALUE_INVALID", "PARAM_TYPE_UNEXPECTED")
+
+
+# --------------------------------------------------------------------------- severities
+@pytest.mark.parametrize("mode", MODES)
+def test_empty_section_is_not_reported_as_overrunning_its_block_count(mode: str) -> None:
+    # phasespace_sample.c3d: block count 0 and no records -> nothing extends past the count
+    with c3dlazy.open(build_c3d([], block_count=0), mode=mode) as f:
+        assert len(f.parameters) == 0
+        assert "PARAM_BLOCK_COUNT_SHORT" not in codes(f)
+
+
+@pytest.mark.parametrize("mode,severity", [("strict", c3dlazy.Severity.WARN),
+                                           ("lenient", c3dlazy.Severity.INFO)])
+def test_name_charset_severity(mode: str, severity) -> None:
+    # 3.10 / 9.2 #8: other printable characters -> strict: accept with a warning;
+    # lenient: accept with INFO. A name starting with a digit is outside the set too.
+    for recs in ([G1, int_param("Pelvis Width", 1, 1)], [group_record("21989", 5), A()]):
+        with c3dlazy.open(build_c3d(recs), mode=mode) as f:
+            d = [d for d in f.diagnostics if d.code == "NAME_CHARSET"]
+            assert len(d) == 1 and d[0].severity is severity
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_standard_names_are_not_reported(mode: str) -> None:
+    recs = [G1, int_param("USED", 1, 0), int_param("Lower_case9", 1, 1)]
+    with c3dlazy.open(build_c3d(recs), mode=mode) as f:
+        assert "NAME_CHARSET" not in codes(f)
+
+
+def test_duplicates_warn_in_strict_mode() -> None:
+    # 9.3: duplicates and orphans -> strict: warn
+    recs = [G1, int_param("X", 1, 1), int_param("X", 1, 2), int_param("O", 9, 3)]
+    with c3dlazy.open(build_c3d(recs), mode="strict") as f:
+        sev = {d.code: d.severity for d in f.diagnostics}
+        assert sev["DUPLICATE_PARAM"] is c3dlazy.Severity.WARN
+        assert sev["ORPHAN_PARAM"] is c3dlazy.Severity.WARN

@@ -287,3 +287,40 @@ def test_open_file_truncated_then_read_frames(tmp_path: Path) -> None:
         with pytest.raises(c3dlazy.TruncatedError):
             f._source.read(20 * BLOCK, 16)
         assert snapshot(f) == meta      # metadata was read at open and stays valid
+
+
+class ShortReads(RecordingFile):
+    """A raw file object that returns at most 7 bytes per read (legal for raw I/O)."""
+
+    def readinto(self, b) -> int:
+        return super().readinto(memoryview(b)[:7])
+
+
+def test_file_object_with_short_reads() -> None:
+    # RawIOBase.read may return fewer bytes than asked before the end of the file
+    data, _ = big_file(frames=10, points=2)
+    with c3dlazy.open(ShortReads(data), mode="strict") as f:
+        assert f.point_count == 2 and f["POINT:RATE"] == 100.0
+        assert f.points[9:10].shape == (1, 2, 3)
+
+
+def test_stream_backend_closes_the_file_it_opened(tmp_path: Path) -> None:
+    path = tmp_path / "s.c3d"
+    path.write_bytes(big_file(frames=10, points=2)[0])
+    f = c3dlazy.open(path, backend="stream")
+    stream = f._source._stream
+    f.close()
+    assert stream.closed
+    # ... but never a stream the caller passed in
+    with open(path, "rb") as fh:
+        c3dlazy.open(fh, backend="stream").close()
+        assert not fh.closed
+
+
+def test_empty_file_path(tmp_path: Path) -> None:
+    path = tmp_path / "empty.c3d"
+    path.write_bytes(b"")
+    for backend in (None, "pread", "stream"):
+        with pytest.raises(c3dlazy.C3DError) as info:
+            c3dlazy.open(path, backend=backend)
+        assert info.value.code == "FILE_TOO_SMALL"
