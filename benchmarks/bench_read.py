@@ -1,0 +1,64 @@
+"""pytest-benchmark suite: c3dlazy reads next to the plain-numpy baseline on the same file.
+
+    python -m pytest benchmarks/bench_read.py --benchmark-group-by=param:kind
+
+Compare the ``numpy_baseline`` row of each group with the c3dlazy rows (ratios, not absolute
+times: machines here are shared). ``benchmarks/compare.py`` prints the ratios directly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import c3dlazy
+
+from compare import baseline, make_file
+
+pytest.importorskip("pytest_benchmark")
+
+KINDS = ["intel-float", "intel-int", "mips-float", "dec-float", "dec-int"]
+
+
+@pytest.fixture(scope="module", params=KINDS)
+def capture(request, tmp_path_factory):
+    path = tmp_path_factory.mktemp("bench") / f"{request.param}.c3d"
+    make_file(path, request.param, mb=64)
+    f = c3dlazy.open(path)
+    yield request.param, path, f
+    f.close()
+
+
+def test_numpy_baseline(benchmark, capture):
+    kind, path, f = capture
+    benchmark.extra_info["kind"] = kind
+    benchmark(baseline, path, f)
+
+
+def test_read_points(benchmark, capture):
+    kind, path, f = capture
+    benchmark.extra_info["kind"] = kind
+    benchmark(np.asarray, f.points)
+
+
+def test_read_analogs(benchmark, capture):
+    kind, path, f = capture
+    benchmark.extra_info["kind"] = kind
+    benchmark(np.asarray, f.analogs)
+
+
+def test_iter_chunks(benchmark, capture):
+    kind, path, f = capture
+    benchmark.extra_info["kind"] = kind
+    benchmark(lambda: [None for _ in f.iter_chunks(frames=8192)])
+
+
+def test_middle_slice(benchmark, capture):
+    kind, path, f = capture
+    mid = f.frame_count // 2
+    benchmark(lambda: f.points[mid:mid + 1000])
+
+
+def test_open(benchmark, capture):
+    kind, path, f = capture
+    benchmark(lambda: c3dlazy.open(path).close())
