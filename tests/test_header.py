@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import c3dlazy
-from conftest import (BLOCK, build_c3d, corpus_path, enc_real, group_record, header_block,
-                      int_param, real_param, requires_corpus)
+from conftest import (BLOCK, build_c3d, corpus_path, enc_real, group_record, int_param,
+                      real_param, requires_corpus)
 
 MODES = ("strict", "lenient")
 
@@ -249,10 +249,8 @@ def test_real_test_vectors_4_2(value: float, intel: str, mips: str, dec: str) ->
 
 def test_header_block_is_read_by_word_not_assumed() -> None:
     # reserved words (13-147, 152, 198, 235-256) hold garbage in real files: ignored
-    hb = header_block()
     data = bytearray(simple())
     for lo, hi in ((24, 294), (302, 304), (394, 396), (468, 512)):
         data[lo:hi] = bytes([0xA5]) * (hi - lo)
     with c3dlazy.open(bytes(data), mode="strict") as f:
         assert f.header.frame_rate == 50.0 and f.header.events == ()
-    assert len(hb) == BLOCK

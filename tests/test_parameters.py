@@ -565,6 +565,8 @@ def test_lenient_rewalk_when_point_data_start_is_larger() -> None:
             param_record("BIG", 1, -1, (200, 3), b"x" * 600), B()]
     data = build_c3d(recs, param_blocks=2, data_start=3)
     data = data.ljust(3 * BLOCK, b"\0")
+    with pytest.raises(c3dlazy.InvalidParameterError):   # strict: the cut is an error
+        c3dlazy.open(data, mode="strict")
     with c3dlazy.open(data, mode="lenient") as f:
         assert "PARAM_REWALK" in codes(f)
         assert {"POINT:BIG", "POINT:B"} <= keys(f)
@@ -632,3 +634,21 @@ def test_duplicates_warn_in_strict_mode() -> None:
         sev = {d.code: d.severity for d in f.diagnostics}
         assert sev["DUPLICATE_PARAM"] is c3dlazy.Severity.WARN
         assert sev["ORPHAN_PARAM"] is c3dlazy.Severity.WARN
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_record_position_needs_two_bytes(mode: str) -> None:
+    # 9.2 #6: pos + 2 <= hard; a single trailing byte is not a record (the file ends there)
+    data = build_c3d([G1, A()], terminate=False, data_start=0)[:BLOCK + 4 + len(G1) + len(A())]
+    with c3dlazy.open(data + b"\x05", mode=mode) as f:
+        assert keys(f) == {"POINT:A"} and errors(f) == []
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_dimensions_are_unsigned_bytes(mode: str) -> None:
+    # 9.2 #13: each dimension is 0-255 (200 is not -56)
+    recs = [G1, param_record("LONG", 1, -1, (200,), b"x" * 199 + b"y"),
+            param_record("WIDE", 1, 1, (3, 130), bytes(range(130)) * 3), B()]
+    with c3dlazy.open(build_c3d(recs), mode=mode) as f:
+        assert f["POINT:LONG"] == "x" * 199 + "y"
+        assert f["POINT:WIDE"].shape == (3, 130) and f["POINT:B"] == 22
