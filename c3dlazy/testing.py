@@ -181,8 +181,7 @@ def write_kwargs(draw, *, max_points: int = 6, max_analog: int = 4, max_frames: 
     exp_res = np.where(invalid, np.nan, residuals)
     exp_masks = np.where(invalid, 0, masks).astype(np.uint8)
     if storage == "int":
-        analogs = draw(hnp.arrays(np.int64, (F * S, A), elements=st.integers(-16000, 16000)))
-        # (full-range samples trip the reader's unsigned-analog heuristic; see test_writer)
+        analogs = draw(hnp.arrays(np.int64, (F * S, A), elements=st.integers(-32768, 32767)))
         analogs = analogs.astype(np.float64)
     else:
         analogs = draw(hnp.arrays(np.float32, (F * S, A), elements=st.floats(

@@ -35,7 +35,7 @@ def _sample(P=3, F=12, A=2, S=2, storage="float", processor="intel", seed=0, **k
     if storage == "int":
         scale = 0.1
         pts = rng.uniform(-3000, 3000, (F, P, 3))
-        an = rng.integers(-16000, 16000, (F * S, A)).astype(np.float64)
+        an = rng.integers(-32768, 32768, (F * S, A)).astype(np.float64)
     else:
         scale = -0.1
         pts = rng.normal(0, 500, (F, P, 3)).astype(np.float32).astype(np.float64)
@@ -513,10 +513,8 @@ def test_copy_to_path(tmp_path):
         s.check(f)
 
 
-@pytest.mark.xfail(reason="reader bug: c3dlazy/calibration.py applies the unsigned-analog "
-                          "heuristic although ANALOG:FORMAT = SIGNED is present (7.2 limits it "
-                          "to files without FORMAT)", strict=False)
 def test_full_range_signed_analogs_lenient():
+    # ANALOG:FORMAT = SIGNED is written, so no unsigned heuristic may fire (7.2)
     an = np.array([[32000.0], [-32000.0], [32000.0], [-32000.0]])
     out = io.BytesIO()
     write(out, np.zeros((4, 1, 3)), analogs=an, point_rate=10.0, storage="int", scale=1.0)
