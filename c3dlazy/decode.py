@@ -59,87 +59,127 @@ class PointDecoder:
             return vals
         return raw.astype(np.float32)
 
+    #: frames per decode block: sized so one block's temporaries stay in the CPU cache
+    BLOCK_BYTES = 1 << 19
+
     def decode(self, raw_points: np.ndarray, want: tuple[bool, bool, bool] = (True, True, True)
                ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
-        """``raw_points`` (n, P, 4) as stored -> (xyz (n,P,3), residual (n,P), cameras (n,P))."""
+        """``raw_points`` (n, P, 4) as stored -> (xyz (n,P,3), residual (n,P), cameras (n,P)).
+
+        Outputs are allocated once and filled block by block; within a block the common
+        case (a valid fourth word, finite coordinates) costs one compacting copy of the
+        coordinates and one comparison of the fourth words; the rare cases (invalid,
+        non-standard words, non-finite coordinates) are handled by index.
+        """
         want_xyz, want_res, want_cam = want
         n, p = raw_points.shape[:2]
-        if self.layout.storage == "int":
-            w4 = raw_points[..., 3].astype(np.int32)
-            invalid = w4 < 0
-            word = w4 & 0xFFFF
+        xyz = np.empty((n, p, 3), np.float32)
+        res = np.empty((n, p), np.float32) if want_res else None
+        cam = np.empty((n, p), np.uint8) if want_cam else None
+        step = max(1, self.BLOCK_BYTES // max(1, 16 * p))
+        for lo in range(0, n, step):
+            hi = min(n, lo + step)
+            self._decode_block(raw_points[lo:hi], xyz[lo:hi],
+                               None if res is None else res[lo:hi],
+                               None if cam is None else cam[lo:hi])
+        return (xyz if want_xyz else None), res, cam
+
+    def _decode_block(self, raw: np.ndarray, xyz: np.ndarray, res: np.ndarray | None,
+                      cam: np.ndarray | None) -> None:
+        lay = self.layout
+        w = raw.dtype.itemsize
+        if lay.storage == "int":
+            # compact X, Y, Z (6 of every 8 bytes) in one copy, then convert and scale
+            tmp = np.empty(xyz.shape, raw.dtype)
+            np.copyto(tmp.view(f"V{3 * w}"), raw[..., :3].view(f"V{3 * w}"))
+            np.multiply(tmp, np.float32(lay.scale), out=xyz, casting="unsafe")
+            w4 = raw[..., 3]
+            missing = np.flatnonzero(w4 < 0)
             unknown = None
-            finite = None          # int16 coordinates are always finite
-            xyz = None
-            if want_xyz:
-                xyz = raw_points[..., :3].astype(np.float32)
-                xyz *= np.float32(self.layout.scale)
+            word = w4.astype(np.int32) if (res is not None or cam is not None) else None
         else:
-            if self.layout.processor == "dec":
-                vals = self._reals(raw_points.reshape(n, p * 4)).reshape(n, p, 4)
-                xyz = vals[..., :3] if want_xyz else None
-                w4f = vals[..., 3]
+            if lay.processor == "dec":
+                tmp = np.empty(xyz.shape, np.uint32)
+                np.copyto(tmp.view("V12"), raw[..., :3].view("V12"))
+                vals, reserved = vax_to_ieee(tmp)
+                xyz[...] = vals
+                w4f, r4 = vax_to_ieee(raw[..., 3])
+                if reserved or r4:
+                    self._once("DEC_RESERVED_OPERAND",
+                               f"{reserved + r4} VAX reserved operands in frame data read as NaN",
+                               reserved + r4, "nan")
+                bits = w4f.view(np.uint32)
             else:
                 # Intel/MIPS: the coordinates are copied exactly once, here.
-                xyz = raw_points[..., :3].astype(np.float32) if want_xyz else None
-                w4f = raw_points[..., 3].astype(np.float32)
-            # 5.4: NaN/inf coordinates are missing whatever W4 says; decided from the stored
-            # coordinates so points, residuals and camera masks agree on validity even when
-            # only one of them is decoded.
-            coords = vals[..., :3] if self.layout.processor == "dec" else raw_points[..., :3]
-            finite = np.isfinite(coords).all(axis=-1)
-            w4_finite = np.isfinite(w4f)
-            in_range = w4_finite & (w4f > -32769.0) & (w4f < 65536.0)
-            unknown = ~in_range
-            safe = np.where(in_range, w4f, 0.0)
-            word = np.trunc(safe).astype(np.int64) & 0xFFFF
-            invalid = in_range & ((safe < 0) | (word >= 0x8000))
-            if unknown.any():
-                self._once("W4_NONSTANDARD",
-                           f"{int(unknown.sum())} fourth words are not a 16-bit residual/camera "
-                           "word (non-integral, huge or NaN); residual and cameras unknown, "
-                           "validity from the coordinates", "non-standard", "unknown")
-            sat = in_range & (word == 0x7FFF)
-            if sat.any():
-                zero = np.all(raw_points[..., :3] == 0, axis=-1) if self.layout.processor != "dec" \
-                    else np.all(vals[..., :3] == 0, axis=-1)
-                odd = sat & zero
-                if odd.any():
-                    if self.sink.strict:
-                        self._once("W4_NONSTANDARD",
-                                   f"{int(odd.sum())} points at (0,0,0) with fourth word 32767 "
-                                   "read as valid (the rule); lenient mode treats them as invalid",
-                                   32767, "valid")
-                    else:
-                        invalid = invalid | odd
-                        self._once("W4_32767_INVALID",
-                                   f"{int(odd.sum())} points at (0,0,0) with fourth word 32767 "
-                                   "treated as invalid", 32767, "invalid")
-        missing = invalid
-        if finite is not None:
-            bad_xyz = ~finite
-            if bad_xyz.any():
-                newly = bad_xyz & ~invalid
-                if newly.any():
-                    self._once("NAN_COORDINATES",
-                               f"{int(newly.sum())} points flagged valid have non-finite "
-                               "coordinates; read as missing", "nan", "missing", Severity.INFO)
-                missing = invalid | bad_xyz
-        if xyz is not None:
-            xyz[missing] = np.nan
-        res = cam = None
-        if want_res:
-            res = (word & 0xFF).astype(np.float32)
-            res *= np.float32(self.scale)
-            res[missing] = np.nan
-            if unknown is not None:
-                res[unknown] = np.nan
-        if want_cam:
-            cam = ((word >> 8) & 0x7F).astype(np.uint8)
-            cam[missing] = 0
-            if unknown is not None:
-                cam[unknown] = 0
-        return xyz, res, cam
+                np.copyto(xyz.view("V12"), raw[..., :3].view("V12"))
+                if lay.processor == "mips":
+                    xyz.byteswap(inplace=True)
+                w4f = raw[..., 3]
+                bits = w4f.view(w4f.dtype.byteorder.replace("=", "") + "u4"
+                                if w4f.dtype.byteorder in "<>" else np.uint32)
+            # 0 <= W4 < 32767.0 is the common, standard case: everything else goes by index
+            special = np.flatnonzero(bits >= np.uint32(0x46FFFE00))
+            missing, unknown = self._classify_specials(w4f, special, xyz)
+            if not np.isfinite(np.add.reduce(xyz, axis=None)):
+                bad = np.flatnonzero(~np.isfinite(xyz).all(axis=-1))
+                if bad.size:
+                    newly = np.setdiff1d(bad, missing, assume_unique=False)
+                    if newly.size:
+                        self._once("NAN_COORDINATES",
+                                   f"{newly.size} points flagged valid have non-finite "
+                                   "coordinates; read as missing", "nan", "missing",
+                                   Severity.INFO)
+                    missing = np.union1d(missing, bad)
+            word = None
+            if res is not None or cam is not None:
+                with np.errstate(invalid="ignore", over="ignore"):
+                    word = w4f.astype(np.float32).astype(np.int32)
+        if missing.size:
+            xyz.reshape(-1, 3)[missing] = np.nan
+        if res is not None:
+            np.multiply(word & 0xFF, np.float32(self.scale), out=res, casting="unsafe")
+            res.reshape(-1)[missing] = np.nan
+            if unknown is not None and unknown.size:
+                res.reshape(-1)[unknown] = np.nan
+        if cam is not None:
+            np.bitwise_and(word >> 8, 0x7F, out=cam, casting="unsafe")
+            cam.reshape(-1)[missing] = 0
+            if unknown is not None and unknown.size:
+                cam.reshape(-1)[unknown] = 0
+
+    def _classify_specials(self, w4f: np.ndarray, idx: np.ndarray, xyz: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray]:
+        """Fourth words outside 0..32767 (C3D-FORMAT.md 5.4): (invalid index, unknown index)."""
+        if idx.size == 0:
+            return idx, idx
+        v = w4f.reshape(-1)[idx].astype(np.float64)
+        in_range = np.isfinite(v) & (v > -32769.0) & (v < 65536.0)
+        unknown = idx[~in_range]
+        safe = np.where(in_range, v, 0.0)
+        word = np.trunc(safe).astype(np.int64) & 0xFFFF
+        invalid = in_range & ((safe < 0) | (word >= 0x8000))
+        if unknown.size:
+            self._once("W4_NONSTANDARD",
+                       f"{unknown.size} fourth words are not a 16-bit residual/camera word "
+                       "(non-integral, huge or NaN); residual and cameras unknown, validity "
+                       "from the coordinates", "non-standard", "unknown")
+        sat = in_range & (word == 0x7FFF)
+        if sat.any():
+            zero = np.all(xyz.reshape(-1, 3)[idx[sat]] == 0, axis=-1)
+            odd = idx[sat][zero]
+            if odd.size:
+                if self.sink.strict:
+                    self._once("W4_NONSTANDARD",
+                               f"{odd.size} points at (0,0,0) with fourth word 32767 read as "
+                               "valid (the rule); lenient mode treats them as invalid",
+                               32767, "valid")
+                else:
+                    self._once("W4_32767_INVALID",
+                               f"{odd.size} points at (0,0,0) with fourth word 32767 treated "
+                               "as invalid", 32767, "invalid")
+                    invalid = invalid.copy()
+                    invalid[np.nonzero(sat)[0][zero]] = True
+        return idx[invalid], unknown
 
 
 def decode_points(decoder: PointDecoder, records: np.ndarray, point_sel=slice(None),
