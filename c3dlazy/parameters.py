@@ -37,6 +37,9 @@ __all__ = [
 
 TYPE_NAMES = {-1: "char", 1: "byte", 2: "int", 4: "float"}
 _TYPE_SIZES = {-1: 1, 1: 1, 2: 2, 4: 4}
+#: elements a value without bytes (a 0 dimension) may still describe
+_MAX_EMPTY_ELEMENTS = 65_535
+_EMPTY_DTYPES = {1: np.int8, 2: np.int16, 4: np.float32}
 
 
 class ParameterNotFound(C3DError, KeyError):
@@ -392,6 +395,17 @@ class Parameter:
                 f"value of {self.key} has {ref.data_size} bytes "
                 f"(limit {self._index.limits.max_value_bytes})", code="LIMIT_VALUE_BYTES",
                 where=self.key, offset=ref.data_offset)
+        if ref.data_size == 0 and math.prod(d for d in ref.dims if d) > _MAX_EMPTY_ELEMENTS:
+            # a 0 dimension makes the value empty, but the other dimensions still describe
+            # a shape (or zero-width strings) no byte backs: numpy cannot always represent it
+            # and tolist()/[""] * n would allocate without bound (C3D-FORMAT.md 9.1.2)
+            self._index.sink.report(
+                "PARAM_VALUE_INVALID", self.key,
+                f"{self.key}: dimensions {list(ref.dims)} describe more than "
+                f"{_MAX_EMPTY_ELEMENTS} elements but hold no bytes; read as empty",
+                raw=list(ref.dims), chosen="empty", severity=Severity.ERROR,
+                error=InvalidParameterError, offset=ref.data_offset)
+            return [] if ref.type == -1 else np.zeros(0, dtype=_EMPTY_DTYPES[ref.type])
         raw = self.raw
         if ref.type == -1:
             strings = self._strings_from(raw)
