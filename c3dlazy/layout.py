@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import Diagnostics, InvalidDataError, Severity, TruncatedError
+from .errors import Diagnostics, InvalidDataError, InvalidParameterError, Severity, TruncatedError
 from .header import BLOCK, Header
 from .limits import Limits
 from .numbers import FORMATS, NumberFormat
@@ -102,12 +102,14 @@ class FrameLayout:
 def _first_number(p: Parameter, sink: Diagnostics) -> float | None:
     if p.type_code == -1:
         sink.report("PARAM_TYPE_UNEXPECTED", p.key, f"{p.key} is char where a number is expected",
-                    raw=p.type, chosen="ignored")
+                    raw=p.type, chosen="ignored", severity=Severity.ERROR,
+                    error=InvalidParameterError)
         return None
     flat = p.flat()
     if flat.size == 0:
         sink.report("PARAM_VALUE_INVALID", p.key, f"{p.key} is empty", raw=list(p.dims),
-                    chosen="ignored")
+                    chosen="ignored", severity=Severity.ERROR,
+                    error=InvalidParameterError)
         return None
     return float(flat[0])
 
@@ -120,19 +122,22 @@ def _count(index: ParameterIndex, key: str, engine: UnsignedEngine, sink: Diagno
         return None, None
     if p.type_code == -1:
         sink.report("PARAM_TYPE_UNEXPECTED", p.key, f"{p.key} is char where a count is expected",
-                    raw="char", chosen="ignored")
+                    raw="char", chosen="ignored", severity=Severity.ERROR,
+                    error=InvalidParameterError)
         return None, p
     flat = p.flat()
     if flat.size <= word:
         sink.report("PARAM_VALUE_INVALID", p.key, f"{p.key} has {flat.size} elements",
-                    raw=list(p.dims), chosen="ignored")
+                    raw=list(p.dims), chosen="ignored", severity=Severity.ERROR,
+                    error=InvalidParameterError)
         return None, p
     v = flat[word]
     if p.type_code == 4:
         fv = float(v)
         if not math.isfinite(fv) or fv != int(fv) or fv < 0 or fv > 2 ** 53:
             sink.report("PARAM_VALUE_INVALID", p.key, f"{p.key} = {fv} is not a count",
-                        raw=fv, chosen="ignored")
+                        raw=fv, chosen="ignored", severity=Severity.ERROR,
+                        error=InvalidParameterError)
             return None, p
         return int(fv), p
     bits = 8 if p.type_code == 1 else 16
@@ -151,7 +156,8 @@ def _real(index: ParameterIndex, key: str, sink: Diagnostics) -> float | None:
     v = _first_number(p, sink)
     if v is not None and not math.isfinite(v):
         sink.report("PARAM_VALUE_INVALID", p.key, f"{p.key} = {v} is not finite", raw=v,
-                    chosen="ignored")
+                    chosen="ignored", severity=Severity.ERROR,
+                    error=InvalidParameterError)
         return None
     return v
 
@@ -189,7 +195,8 @@ def _frame_candidates(c: _Ctx) -> tuple[dict[str, int], list[str], dict[str, Any
             cands["long"] = int(v)
         elif v is not None:
             sink.report("PARAM_VALUE_INVALID", long_p.key, f"POINT:LONG_FRAMES = {v} ignored",
-                        raw=v, chosen="ignored")
+                        raw=v, chosen="ignored", severity=Severity.ERROR,
+                        error=InvalidParameterError)
     trial = _trial_range(c)
     if trial is not None:
         start, end = trial
@@ -210,7 +217,8 @@ def _frame_candidates(c: _Ctx) -> tuple[dict[str, int], list[str], dict[str, Any
                 cands["frames"] = int(raw)
             else:
                 sink.report("PARAM_VALUE_INVALID", frames_p.key, f"POINT:FRAMES = {raw} ignored",
-                            raw=raw, chosen="ignored")
+                            raw=raw, chosen="ignored", severity=Severity.ERROR,
+                            error=InvalidParameterError)
         else:
             bits = 8 if frames_p.type_code == 1 else 16
             signed = int(raw)

@@ -361,7 +361,7 @@ def test_more_than_16_dimensions_is_an_error(nd: int) -> None:
 def test_zero_size_dimensions(mode: str) -> None:
     # 3.8 / 3.9: a 0 dimension means an empty array
     recs = [G1,
-            param_record("SCALE", 1, 4, (0,), b""),
+            param_record("ZSCALE", 1, 4, (0,), b""),  # not POINT:SCALE: that one must hold a number
             param_record("CORNERS", 1, 4, (3, 4, 0), b""),
             param_record("TIMES", 1, 4, (2, 0), b""),
             param_record("LABELS", 1, -1, (4, 0), b""),
@@ -370,7 +370,7 @@ def test_zero_size_dimensions(mode: str) -> None:
             param_record("STR0", 1, -1, (0,), b""),
             B()]
     with c3dlazy.open(build_c3d(recs), mode=mode) as f:
-        assert f["POINT:SCALE"].shape == (0,)
+        assert f["POINT:ZSCALE"].shape == (0,)
         assert f["POINT:CORNERS"].shape == (3, 4, 0)
         assert f["POINT:TIMES"].shape == (2, 0)
         assert f["POINT:LABELS"] == []
@@ -589,9 +589,6 @@ def test_scalar_extraction_lenient_falls_back_to_header(case: str) -> None:
         assert {"PARAM_VALUE_INVALID", "PARAM_TYPE_UNEXPECTED"} & set(codes(f))
 
 
-@pytest.mark.xfail(strict=True, reason="layout.py reports unusable POINT:USED / POINT:RATE "
-                   "values as WARN, so strict mode does not raise PARAM_VALUE_INVALID "
-                   "(C3D-FORMAT.md 9.2 #18: strict -> error PARAM_VALUE_INVALID)")
 @pytest.mark.parametrize("case", sorted(SCALAR_CASES))
 def test_scalar_extraction_strict_raises(case: str) -> None:
     data = build_c3d([G1, SCALAR_CASES[case]], rate=60.0)
