@@ -8,6 +8,7 @@ lenient mode; WARN and INFO are always recorded, never raised.
 
 from __future__ import annotations
 
+import contextlib
 import enum
 from dataclasses import dataclass
 from typing import Any, Iterator
@@ -23,6 +24,7 @@ __all__ = [
     "Severity",
     "Diagnostic",
     "Diagnostics",
+    "guard",
 ]
 
 
@@ -70,6 +72,27 @@ class InvalidDataError(C3DError):
 
 class LimitExceededError(C3DError):
     """A configured resource limit (:class:`c3dlazy.Limits`) would be exceeded."""
+
+
+@contextlib.contextmanager
+def guard(what: str) -> Iterator[None]:
+    """Safety net around work on file content (open and every lazy read).
+
+    A stray exception is a reader bug, not a file problem: it is still surfaced
+    as :class:`C3DError` (``code="INTERNAL"``, original as ``__cause__``) so the
+    "only C3DError escapes" contract holds; resource exhaustion becomes
+    :class:`LimitExceededError`. Fix the source of any INTERNAL error.
+    """
+    try:
+        yield
+    except C3DError:
+        raise
+    except (MemoryError, RecursionError) as exc:
+        raise LimitExceededError(f"resource exhausted while {what}: {type(exc).__name__}",
+                                 code="LIMIT_RESOURCES") from None
+    except Exception as exc:  # noqa: BLE001 - the contract: nothing else escapes
+        raise C3DError(f"internal error while {what}: {type(exc).__name__}: {exc}",
+                       code="INTERNAL") from exc
 
 
 class Severity(str, enum.Enum):

@@ -19,7 +19,7 @@ from .decode import AnalogCalibration, PointDecoder, decode_analogs, decode_poin
     decode_raw_analogs
 
 from .errors import (C3DError, Diagnostic, Diagnostics, LimitExceededError, Severity,
-                     TruncatedError)
+                     TruncatedError, guard)
 from .header import BLOCK, Header, read_header
 from .layout import FrameLayout, resolve_layout
 from .limits import Limits
@@ -235,14 +235,16 @@ class C3DFile:
     def point_labels(self) -> list[str]:
         """``POINT:LABELS`` merged over ``LABELS2``...; the first P (synthesised if short)."""
         if "point_labels" not in self._cache:
-            self._cache["point_labels"] = self._labels("POINT:LABELS", self.point_count, "P")
+            with guard("reading POINT:LABELS"):
+                self._cache["point_labels"] = self._labels("POINT:LABELS", self.point_count, "P")
         return list(self._cache["point_labels"])
 
     @property
     def analog_labels(self) -> list[str]:
         if "analog_labels" not in self._cache:
-            self._cache["analog_labels"] = self._labels("ANALOG:LABELS",
-                                                        self.analog_channel_count, "A")
+            with guard("reading ANALOG:LABELS"):
+                self._cache["analog_labels"] = self._labels("ANALOG:LABELS",
+                                                            self.analog_channel_count, "A")
         return list(self._cache["analog_labels"])
 
     # -- frame data ------------------------------------------------------------------------
@@ -255,8 +257,9 @@ class C3DFile:
         """Per-channel analog offset and factor (SCALE x GEN_SCALE), computed on first use."""
         if self._calibration is None:
             self._check_open()
-            self._calibration = analog_calibration(self._index, self.layout, self._sink,
-                                                   self._engine, self._sample_records())
+            with guard("computing the analog calibration"):
+                self._calibration = analog_calibration(self._index, self.layout, self._sink,
+                                                       self._engine, self._sample_records())
         return self._calibration
 
     def _sample_records(self) -> np.ndarray | None:
@@ -311,7 +314,8 @@ class C3DFile:
 
         def guarded(recs, sel):
             self._check_open()
-            return fn(recs, sel)
+            with guard(f"decoding {name}"):
+                return fn(recs, sel)
 
         arr = LazyArray(name, shape, dtype, self._reader, guarded, rows, budget)
         self._cache[name] = arr
@@ -390,6 +394,10 @@ class C3DFile:
         if not isinstance(frames, int) or frames < 1:
             raise ValueError("frames must be a positive int")
         self._check_open()
+        with guard("iter_chunks"):
+            yield from self._iter_chunks(frames)
+
+    def _iter_chunks(self, frames: int) -> Iterator[Chunk]:
         lay = self.layout
         F = lay.frame_count
         if lay.frame_bytes == 0:
@@ -478,7 +486,7 @@ def open(source: SourceLike, mode: str = "strict", limits: Limits | None = None,
             src.close()
         raise LimitExceededError(f"resource exhausted while opening: {type(exc).__name__}",
                                  code="LIMIT_RESOURCES") from None
-    except (ValueError, IndexError, OverflowError, TypeError, ArithmeticError, KeyError) as exc:
+    except Exception as exc:  # noqa: BLE001 - see errors.guard: no other type may escape
         if owns:
             src.close()
         # A bug, not a file problem: still surfaced as C3DError so callers can rely on

@@ -19,7 +19,8 @@ from typing import Any, Iterator, Mapping
 
 import numpy as np
 
-from .errors import (C3DError, Diagnostics, InvalidParameterError, LimitExceededError, Severity)
+from .errors import (C3DError, Diagnostics, InvalidParameterError, LimitExceededError, Severity,
+                     guard)
 from .header import BLOCK
 from .limits import Limits
 from .numbers import NumberFormat
@@ -371,8 +372,9 @@ class Parameter:
     @property
     def description(self) -> str:
         if self._description is None:
-            raw = self._index._bytes(self._ref.desc_offset, self._ref.desc_size)
-            self._description = _decode_text(_clean_string(raw), self.key, self._index.sink)
+            with guard(f"decoding the description of {self.key}"):
+                raw = self._index._bytes(self._ref.desc_offset, self._ref.desc_size)
+                self._description = _decode_text(_clean_string(raw), self.key, self._index.sink)
         return self._description
 
     @property
@@ -384,7 +386,8 @@ class Parameter:
     @property
     def value(self) -> Any:
         if not self._decoded:
-            self._value = self._decode()
+            with guard(f"decoding {self.key}"):
+                self._value = self._decode()
             self._decoded = True
         return self._value
 
@@ -506,8 +509,9 @@ class Group:
     def description(self) -> str:
         if self._desc_ref is None:
             return ""
-        raw = self._index._bytes(self._desc_ref.desc_offset, self._desc_ref.desc_size)
-        return _decode_text(_clean_string(raw), self.name, self._index.sink)
+        with guard(f"decoding the description of group {self.name}"):
+            raw = self._index._bytes(self._desc_ref.desc_offset, self._desc_ref.desc_size)
+            return _decode_text(_clean_string(raw), self.name, self._index.sink)
 
     def __getitem__(self, name: str) -> Parameter:
         try:
