@@ -81,6 +81,73 @@ def _split(key: Any, ndim: int) -> tuple[Any, tuple]:
     return key[0], tuple(key[1:])
 
 
+def _is_int(k: Any) -> bool:
+    return isinstance(k, (numbers.Integral, np.integer)) and not isinstance(k, (bool, np.bool_))
+
+
+def _is_scalar_bool(k: Any) -> bool:
+    return isinstance(k, (bool, np.bool_)) or (isinstance(k, np.ndarray) and k.dtype == bool
+                                               and k.ndim == 0)
+
+
+def _normalise(key: Any, shape: tuple[int, ...]) -> tuple[list, int | None, int | None]:
+    """Key -> (items with Ellipsis expanded, position of the axis-0 item, of the axis-1 item).
+
+    Items that consume no axis (None, scalar booleans) stay in place. A boolean array
+    consumes as many axes as it has dimensions. The axis-1 position is only reported when
+    axis 1 is indexed by an item of its own.
+    """
+    items = list(key) if isinstance(key, tuple) else [key]
+    for i, k in enumerate(items):
+        if isinstance(k, list):
+            items[i] = np.asarray(k) if k else np.zeros(0, dtype=np.int64)
+        elif not (k is None or k is Ellipsis or isinstance(k, (slice, np.ndarray))
+                  or _is_int(k) or _is_scalar_bool(k)):
+            if hasattr(k, "__index__"):
+                items[i] = k.__index__()
+            elif hasattr(k, "__array__"):
+                items[i] = np.asarray(k)
+            else:
+                raise IndexError("only integers, slices (`:`), ellipsis (`...`), numpy.newaxis "
+                                 "(`None`) and integer or boolean arrays are valid indices")
+
+    def consumed(k: Any) -> int:
+        if k is None or k is Ellipsis or _is_scalar_bool(k):
+            return 0
+        if isinstance(k, np.ndarray) and k.dtype == bool:
+            return k.ndim
+        return 1
+
+    n_ell = sum(1 for k in items if k is Ellipsis)
+    if n_ell > 1:
+        raise IndexError("an index can only have a single ellipsis ('...')")
+    used = sum(consumed(k) for k in items)
+    if used > len(shape):
+        raise IndexError(f"too many indices for array: array is {len(shape)}-dimensional, "
+                         f"but {used} were indexed")
+    if n_ell:
+        i = next(j for j, k in enumerate(items) if k is Ellipsis)
+        items[i:i + 1] = [slice(None)] * (len(shape) - used)
+    pos0 = pos1 = None
+    axis = 0
+    for i, k in enumerate(items):
+        c = consumed(k)
+        if c == 0:
+            continue
+        if axis == 0:
+            pos0 = i
+        elif axis == 1 and c == 1:
+            pos1 = i
+        axis += c
+        if axis > 1 and pos1 is not None or axis > 2:
+            break
+    if pos0 is None and len(shape):
+        # nothing indexes axis 0 explicitly (only None / scalar booleans): index it fully
+        items.append(slice(None))
+        pos0 = len(items) - 1
+    return items, pos0, pos1
+
+
 class LazyArray:
     """A read-only array whose rows are decoded from the file on demand.
 
@@ -156,37 +223,106 @@ class LazyArray:
         return got[inverse.reshape(-1)].reshape(rows.shape + got.shape[1:])
 
     def __getitem__(self, key: Any) -> np.ndarray:
-        first, rest = _split(key, self.ndim)
-        idx, drop = _frame_index(first, self.shape[0])
-        inner = rest[0] if (rest and self._select_inner) else slice(None)
-        tail = rest[1:] if (rest and self._select_inner) else rest
-        int_inner = isinstance(inner, (numbers.Integral, np.integer))
-        if int_inner:
+        """numpy indexing semantics, reading only the frames the first-axis index needs.
+
+        The key is normalised (Ellipsis expanded, newaxis and scalar booleans kept), the
+        first-axis component is resolved to the rows it selects, those rows are read and
+        decoded (with a plain int / slice on the second axis applied during decode), and
+        the key, with its first component remapped onto the rows read, is applied by numpy
+        to that small block, so every combination of basic and advanced indices behaves
+        exactly as on the full array.
+        """
+        items, pos0, pos1 = _normalise(key, self.shape)
+        if pos0 is None:                      # e.g. a scalar boolean only: no axis consumed
+            return self._read_all_rows()[tuple(items)]
+        k0 = items[pos0]
+        n = self.shape[0]
+        # -- the inner selection applied while decoding (int / slice on axis 1 only)
+        sel: Any = slice(None)
+        if pos1 is not None and self._select_inner:
+            k1 = items[pos1]
             n1 = self.shape[1]
-            if inner < -n1 or inner >= n1:
-                raise IndexError(f"index {inner} is out of bounds for axis 1 with size {n1}")
-            inner = slice(int(inner) % n1, int(inner) % n1 + 1)
-        if isinstance(idx, slice):
-            start, stop, step = idx.start, idx.stop, idx.step
+            if _is_int(k1):
+                i1 = int(k1)
+                if i1 < -n1 or i1 >= n1:
+                    raise IndexError(f"index {i1} is out of bounds for axis 1 with size {n1}")
+                sel = slice(i1 % n1, i1 % n1 + 1)
+                items[pos1] = 0
+            elif isinstance(k1, slice):
+                sel = k1
+                items[pos1] = slice(None)
+        inner_n = (len(range(*sel.indices(self.shape[1]))) if self.ndim > 1 else 1)
+        row_bytes = (self._row_bytes() // max(1, self.shape[1]) * inner_n
+                     if self.ndim > 1 else self._row_bytes())
+
+        # -- the rows of the first axis
+        if _is_int(k0):
+            i = int(k0)
+            if i < -n or i >= n:
+                raise IndexError(f"index {i} is out of bounds for axis 0 with size {n}")
+            i %= n
+            block = self._rows_range(i, i + 1, sel)
+            items[pos0] = 0
+        elif isinstance(k0, slice):
+            start, stop, step = k0.indices(n)
             count = len(range(start, stop, step))
-            self._check_budget(count)
-            if step == 1:
-                out = self._rows_range(start, stop, inner)
-            elif step > 0 and count and (stop - start) <= 4 * count:
-                out = self._rows_range(start, start + (count - 1) * step + 1, inner)[::step]
+            self._check_rows(count, row_bytes)
+            if count == 0:
+                block = self._rows_range(0, 0, sel)
+            elif step == 1:
+                block = self._rows_range(start, stop, sel)
+            elif step == -1:
+                block = self._rows_range(stop + 1, start + 1, sel)[::-1]
             else:
-                out = self._rows_at(np.arange(start, stop, step, dtype=np.int64), inner)
-        elif drop:
-            out = self._rows_range(idx, idx + 1, inner)[0]
+                lo, hi = min(start, start + (count - 1) * step), max(start, start + (count - 1) * step)
+                if hi - lo + 1 <= 4 * count:   # dense enough: one run, then step in memory
+                    run = self._rows_range(lo, hi + 1, sel)
+                    block = run[::step] if step > 0 else run[::-1][::-step]
+                else:
+                    rows = np.arange(start, stop, step, dtype=np.int64)
+                    block = self._rows_at(rows, sel)
+            items[pos0] = slice(None)
         else:
-            self._check_budget(int(np.asarray(idx).size))
-            out = self._rows_at(np.asarray(idx), inner)
-        if int_inner:
-            out = out[:, 0] if not drop else out[0]
-        if tail:
-            axes_before = (0 if drop else 1) + (0 if int_inner else 1)
-            out = out[(slice(None),) * axes_before + tail]
-        return out
+            arr = np.asarray(k0)
+            if arr.dtype == bool:
+                if arr.ndim == 0:
+                    raise IndexError("internal: scalar boolean treated as an axis index")
+                if arr.shape != self.shape[:arr.ndim]:
+                    raise IndexError(f"boolean index did not match indexed array along axis 0; "
+                                     f"size of axis is {n} but size of corresponding boolean "
+                                     f"axis is {arr.shape[0]}")
+                frames = np.nonzero(arr.reshape(n, -1).any(axis=1))[0] if arr.ndim > 1 \
+                    else np.nonzero(arr)[0]
+                self._check_rows(int(frames.size), row_bytes)
+                block = self._rows_at(frames, sel)
+                items[pos0] = arr[frames]
+            else:
+                if arr.dtype.kind not in "iu":
+                    raise IndexError("only integers, slices (`:`), ellipsis (`...`), "
+                                     "numpy.newaxis (`None`) and integer or boolean arrays are "
+                                     "valid indices")
+                arr = arr.astype(np.int64)
+                if arr.size and (arr.min() < -n or arr.max() >= n):
+                    bad = int(arr[(arr < -n) | (arr >= n)].flat[0])
+                    raise IndexError(f"index {bad} is out of bounds for axis 0 with size {n}")
+                arr = np.where(arr < 0, arr + n, arr)
+                uniq, inverse = np.unique(arr, return_inverse=True)
+                self._check_rows(int(uniq.size), row_bytes)
+                block = self._rows_at(uniq, sel)
+                items[pos0] = inverse.reshape(arr.shape)
+        return block[tuple(items)]
+
+    def _check_rows(self, rows: int, row_bytes: int) -> None:
+        need = rows * row_bytes
+        if need > self._max_bytes:
+            raise LimitExceededError(
+                f"reading {rows} rows of {self.name} needs {need} bytes, over the "
+                f"max_read_bytes limit of {self._max_bytes}; slice it or use iter_chunks()",
+                code="LIMIT_READ_BYTES", where=self.name)
+
+    def _read_all_rows(self) -> np.ndarray:
+        self._check_budget(self.shape[0])
+        return self._rows_range(0, self.shape[0], slice(None))
 
     def __array__(self, dtype=None, copy=None) -> np.ndarray:
         out = self[:]
