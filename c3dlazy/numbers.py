@@ -42,38 +42,53 @@ def _rotate16(x: np.ndarray) -> np.ndarray:
 
 
 def vax_to_ieee(raw: np.ndarray | bytes | memoryview) -> tuple[np.ndarray, int]:
-    """Convert VAX F reals to IEEE float32, vectorised.
+    """Convert VAX F reals to IEEE float32, vectorised and exact.
 
-    ``raw`` is any buffer of 4-byte VAX values (or a ``uint32`` array read as
-    little-endian). Returns ``(values, n_reserved)``: reserved operands become
-    NaN and are counted so the caller can report them. Exact for every value
-    (exponents 1-2 go through float64 to the IEEE subnormal range).
+    ``raw`` is any buffer of 4-byte VAX values (or a ``<u4`` array of their
+    little-endian patterns, any shape). Returns ``(values, n_reserved)``:
+    reserved operands become NaN and are counted so the caller can report them.
+
+    Works in cache-sized blocks with in-place integer operations: swap the two
+    16-bit words, subtract 2 from the exponent, zero every exponent < 3; then the
+    rare patterns (exponents 1-2, reserved operands) are recomputed by index in
+    float64 and rounded once to float32.
     """
-    if isinstance(raw, np.ndarray) and raw.dtype == np.dtype("<u4"):
-        x = raw
+    if isinstance(raw, np.ndarray):
+        x = raw if raw.dtype == np.dtype("<u4") else np.ascontiguousarray(raw).view("<u4")
     else:
-        x = np.frombuffer(raw, dtype="<u4") if not isinstance(raw, np.ndarray) else \
-            np.ascontiguousarray(raw).view("<u4")
-    u = _rotate16(x.astype(np.uint32, copy=False))
-    e = (u >> np.uint32(23)) & np.uint32(0xFF)
-    normal = e >= 3
-    bits = np.where(normal, u - np.uint32(0x01000000), np.uint32(0)).astype("<u4", copy=False)
-    result = bits.view("<f4")
+        x = np.frombuffer(raw, dtype="<u4")
+    shape = x.shape
+    xf = x.reshape(-1)
+    out = np.empty(xf.shape, np.uint32)
     n_reserved = 0
-    if not normal.all():
-        pos = np.flatnonzero(~normal)
-        uu = u.ravel()[pos]
-        ee = e.ravel()[pos].astype(np.float64)
-        sign = (uu >> np.uint32(31)).astype(bool)
-        frac = (uu & np.uint32(0x7FFFFF)).astype(np.float64)
-        vals = np.where(ee > 0, (1.0 + frac / 8388608.0) * np.exp2(ee - 129.0), 0.0)
-        vals = np.where(sign, -vals, vals)
-        reserved = (ee == 0) & sign
-        n_reserved = int(reserved.sum())
-        vals[reserved] = np.nan
-        vals[(ee == 0) & ~sign] = 0.0   # dirty zeros are zero, never -0.0
-        result.ravel()[pos] = vals.astype(np.float32)
-    return result, n_reserved
+    block = 1 << 16
+    tmp = np.empty(min(block, xf.size), np.uint32)
+    for lo in range(0, xf.size, block):
+        src = xf[lo:lo + block]
+        o = out[lo:lo + block]
+        t = tmp[:src.size]
+        np.left_shift(src, 16, out=o)
+        np.right_shift(src, 16, out=t)
+        o |= t                                     # u = w0 << 16 | w1
+        np.bitwise_and(o, 0x7F800000, out=t)       # exponent field
+        normal = t >= 0x01800000                   # e >= 3
+        rare = ~normal
+        rare &= o > 0x007FFFFF                     # e in 1..2, or the sign set with e = 0
+        o -= np.uint32(0x01000000)                 # IEEE exponent = e - 2
+        o *= normal                                # e < 3 -> +0.0 (zero, dirty zero)
+        if rare.any():
+            idx = np.flatnonzero(rare)
+            u = _rotate16(src[idx].astype(np.uint32))
+            e = ((u >> np.uint32(23)) & np.uint32(0xFF)).astype(np.float64)
+            sign = (u >> np.uint32(31)).astype(bool)
+            frac = (u & np.uint32(0x7FFFFF)).astype(np.float64)
+            vals = np.where(e > 0, (1.0 + frac / 8388608.0) * np.exp2(e - 129.0), 0.0)
+            vals = np.where(sign, -vals, vals)
+            reserved = (e == 0) & sign
+            n_reserved += int(reserved.sum())
+            vals[reserved] = np.nan
+            o[idx] = vals.astype(np.float32).view(np.uint32)
+    return out.view("<f4").reshape(shape), n_reserved
 
 
 def ieee_to_vax(values: np.ndarray) -> np.ndarray:
