@@ -63,5 +63,5 @@ def test_vax_shapes_and_round_trip() -> None:
     assert back.shape == x.shape and reserved == 0
     np.testing.assert_array_equal(back, x)
     # IEEE subnormals >= 2**-128 are VAX exponents 1-2 and survive exactly
-    tiny = np.float32([2.0 ** -128, 3 * 2.0 ** -130, -(2.0 ** -127)])
+    tiny = np.float32([2.0 ** -128, 3 * 2.0 ** -129, -(2.0 ** -127)])
     np.testing.assert_array_equal(vax_to_ieee(ieee_to_vax(tiny))[0], tiny)
