@@ -368,6 +368,27 @@ class C3DFile:
         """Capture frame numbers ``first_frame + i`` (int64)."""
         return np.arange(self.frame_count, dtype=np.int64) + self.first_frame
 
+    @property
+    def raw_header(self) -> bytes:
+        """Block 1 exactly as stored (512 bytes)."""
+        self._check_open()
+        return self._source.read(0, BLOCK, "header")
+
+    def read_raw_frames(self, start: int, stop: int) -> bytes:
+        """The stored bytes of frames ``[start, stop)`` (bounds-checked, undecoded)."""
+        self._check_open()
+        F = self.frame_count
+        if not (0 <= start <= stop <= F):
+            raise IndexError(f"frame range {start}..{stop} outside 0..{F}")
+        if stop - start > 0 and isinstance(self._source, StreamSource):
+            return self._source.read_forward(self.layout.frame_offset(start),
+                                             (stop - start) * self.layout.frame_bytes)
+        n = (stop - start) * self.layout.frame_bytes
+        if n > self.limits.max_read_bytes:
+            raise LimitExceededError(f"{n} bytes requested, over max_read_bytes",
+                                     code="LIMIT_READ_BYTES", where="frames")
+        return self._source.read(self.layout.frame_offset(start), n, f"frames {start}..{stop}")
+
     def _chunk(self, start: int, recs: np.ndarray) -> Chunk:
         lay = self.layout
         n = len(recs)

@@ -605,6 +605,19 @@ class ParameterIndex:
         rel = offset - self._base
         return bytes(self._section[rel:rel + n])
 
+    @property
+    def records(self) -> list[RecordRef]:
+        """Every record the walk kept, in file order (duplicates and orphans included)."""
+        return list(self.walk.records)
+
+    def value_bytes(self, ref: RecordRef) -> bytes:
+        """The stored value bytes of a parameter record (empty for a group)."""
+        return self._bytes(ref.data_offset, ref.data_size)
+
+    def description_bytes(self, ref: RecordRef) -> bytes:
+        """The stored description bytes of a record, undecoded."""
+        return self._bytes(ref.desc_offset, ref.desc_size)
+
     def _link(self) -> None:
         by_id: dict[int, Group] = {}
         for ref in self.walk.records:

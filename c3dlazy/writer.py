@@ -795,13 +795,13 @@ def copy(src: Any, dst: Any, *, processor: str | None = None, pad: bool = False)
         recs: list[_Rec] = []
         data_start_recs: list[_Rec] = []
         group_ids = {}
-        for ref in index.walk.records:
-            desc = index._bytes(ref.desc_offset, ref.desc_size)
+        for ref in index.records:
+            desc = index.description_bytes(ref)
             if ref.kind == "group":
                 recs.append(_Rec("group", bytes(ref.name_raw), ref.group_id, ref.locked, desc))
                 group_ids[ref.group_id] = ref.key
                 continue
-            raw = index._bytes(ref.data_offset, ref.data_size)
+            raw = index.value_bytes(ref)
             r = _Rec("param", bytes(ref.name_raw), ref.group_id, ref.locked, desc, ref.type,
                      tuple(ref.dims), None, _recode_words(raw, sfmt, dfmt, ref.type))
             recs.append(r)
@@ -818,7 +818,7 @@ def copy(src: Any, dst: Any, *, processor: str | None = None, pad: bool = False)
         if data_recs:
             section = _section(dfmt, recs, blocks)
         if sfmt.name == dfmt.name:
-            hb = bytearray(f._source.read(0, BLOCK, "header"))
+            hb = bytearray(f.raw_header)
             hb[0] = 2
             hb[16:18] = _u16_bytes(dfmt, [data_start])
             header = bytes(hb)
@@ -844,7 +844,7 @@ def copy(src: Any, dst: Any, *, processor: str | None = None, pad: bool = False)
                 kind = 2 if layout.storage == "int" else 4
                 for i in range(0, n, step):
                     j = min(n, i + step)
-                    raw = f._source.read(layout.frame_offset(i), (j - i) * fb, "frames")
+                    raw = f.read_raw_frames(i, j)
                     fh.write(_recode_words(raw, sfmt, dfmt, kind))
                     written += (j - i) * fb
             end = (data_start - 1) * BLOCK + written
