@@ -355,17 +355,23 @@ class C3DFile:
     @property
     def point_times(self) -> TimeAxis:
         """Seconds of each stored frame from the first stored frame (``i / POINT:RATE``)."""
-        return TimeAxis("point_times", self.frame_count, self.point_rate)
+        return TimeAxis("point_times", self.frame_count, self.point_rate,
+                        max_bytes=self.limits.max_read_bytes)
 
     @property
     def analog_times(self) -> TimeAxis:
         """Seconds of each analog sample (``n / analog_rate``)."""
         return TimeAxis("analog_times", self.frame_count * self.analog_samples_per_frame,
-                        self.analog_rate if self.analog_channel_count else 0.0)
+                        self.analog_rate if self.analog_channel_count else 0.0,
+                        max_bytes=self.limits.max_read_bytes)
 
     @property
     def frame_numbers(self) -> np.ndarray:
         """Capture frame numbers ``first_frame + i`` (int64)."""
+        if self.frame_count * 8 > self.limits.max_read_bytes:   # a stream's count is unchecked
+            raise LimitExceededError(f"{self.frame_count} frame numbers need "
+                                     f"{self.frame_count * 8} bytes, over max_read_bytes",
+                                     code="LIMIT_READ_BYTES", where="frame_numbers")
         return np.arange(self.frame_count, dtype=np.int64) + self.first_frame
 
     @property
@@ -447,6 +453,35 @@ class C3DFile:
             else:
                 recs = self._reader.records(lo, hi)
             yield self._chunk(lo, recs)
+
+    def _per_item(self, key: str, count: int) -> list[str]:
+        """A merged per-point/per-channel text list, padded with "" (reported) or cut to count."""
+        items = self._index.strings(key)
+        if len(items) < count and self._index.find(key) is not None:
+            self._sink.report("LABELS_SHORT", key, f"{key} holds {len(items)} entries for "
+                              f"{count}; the rest are empty", raw=len(items), chosen=count,
+                              severity=Severity.INFO)
+        return (items + [""] * max(0, count - len(items)))[:count]
+
+    @property
+    def point_descriptions(self) -> list[str]:
+        """``POINT:DESCRIPTIONS`` merged over ``DESCRIPTIONS2``...; one per point."""
+        return self._per_item("POINT:DESCRIPTIONS", self.point_count)
+
+    @property
+    def analog_descriptions(self) -> list[str]:
+        return self._per_item("ANALOG:DESCRIPTIONS", self.analog_channel_count)
+
+    @property
+    def analog_units(self) -> list[str]:
+        """``ANALOG:UNITS`` merged over ``UNITS2``...; one per channel."""
+        return self._per_item("ANALOG:UNITS", self.analog_channel_count)
+
+    @property
+    def point_units(self) -> str:
+        """``POINT:UNITS`` (e.g. ``"mm"``); ``""`` when absent (data then usually in metres)."""
+        units = self._index.strings("POINT:UNITS")
+        return units[0] if units else ""
 
     def __repr__(self) -> str:
         state = "closed " if self._closed else ""

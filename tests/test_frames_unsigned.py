@@ -318,3 +318,29 @@ def test_unsigned_value_for_index_fields() -> None:
         assert f.unsigned_value("FORCE_PLATFORM:CHANNEL").tolist() == [40000, 7]
         assert f.unsigned_value("FORCE_PLATFORM:OTHER").tolist() == [-5]  # not an index field
         assert any(e.field.startswith("FORCE_PLATFORM:CHANNEL") for e in f.unsigned.evidence)
+
+
+def test_continuation_lists_merge_beyond_255() -> None:
+    # 300 channels: LABELS holds 255, LABELS2 the rest; UNITS / DESCRIPTIONS likewise (8.1, 8.2)
+    A = 300
+    names = [f"C{i:03d}" for i in range(A)]
+    recs = [group_record("POINT", 1), int_param("USED", 1, 0), real_param("SCALE", 1, -1.0),
+            group_record("ANALOG", 2), int_param("USED", 2, A), real_param("RATE", 2, 100.0)]
+    for base, values, width in (("LABELS", names, 4), ("UNITS", ["V"] * 255 + ["mV"] * 45, 2),
+                                ("DESCRIPTIONS", [n.lower() for n in names], 4)):
+        first, rest = values[:255], values[255:]
+        recs.append(param_record(base, 2, -1, (width, len(first)), char_data(first, width)))
+        recs.append(param_record(base + "2", 2, -1, (width, len(rest)), char_data(rest, width)))
+    recs.append(param_record("SCALE", 2, 4, (255,), enc_real(2.0) * 255))
+    recs.append(param_record("SCALE2", 2, 4, (45,), enc_real(3.0) * 45))
+    recs.append(param_record("OFFSET", 2, 2, (255,), enc_i16(1) * 255))
+    recs.append(param_record("OFFSET2", 2, 2, (45,), enc_i16(-4) * 45))
+    data = np.full((2, A), 10, dtype="<f4").tobytes()
+    raw = build_c3d(recs, data=data, analog=A, samples=1, last=2, scale=-1.0, rate=100.0)
+    with c3dlazy.open(raw) as f:
+        assert f.analog_labels == names
+        assert f.analog_units[254:256] == ["V", "mV"] and len(f.analog_units) == A
+        assert f.analog_descriptions[299] == "c299"
+        got = np.asarray(f.analogs)
+        np.testing.assert_array_equal(got[:, :255], (10 - 1) * 2.0)
+        np.testing.assert_array_equal(got[:, 255:], (10 + 4) * 3.0)
