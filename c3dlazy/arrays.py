@@ -343,8 +343,10 @@ class LazyArray:
 class TimeAxis:
     """Times ``start + i / rate`` of ``n`` samples, computed for the slice asked for."""
 
-    def __init__(self, name: str, n: int, rate: float, start: float = 0.0) -> None:
+    def __init__(self, name: str, n: int, rate: float, start: float = 0.0,
+                 max_bytes: int | None = None) -> None:
         self.name = name
+        self._max_bytes = max_bytes
         self.shape = (int(n),)
         self.dtype = np.dtype(np.float64)
         self.rate = float(rate)
@@ -359,6 +361,12 @@ class TimeAxis:
         idx, drop = _frame_index(key, self.shape[0])
         if self.rate <= 0:
             raise C3DError(f"{self.name}: the file gives no usable rate", code="RATE_INVALID")
+        count = len(range(idx.start, idx.stop, idx.step)) if isinstance(idx, slice) else \
+            int(np.asarray(idx).size)
+        if self._max_bytes is not None and count * 8 > self._max_bytes:
+            raise LimitExceededError(
+                f"{count} {self.name} need {count * 8} bytes, over the max_read_bytes limit "
+                f"of {self._max_bytes}; slice it", code="LIMIT_READ_BYTES", where=self.name)
         if isinstance(idx, slice):
             i = np.arange(idx.start, idx.stop, idx.step, dtype=np.float64)
         else:

@@ -529,6 +529,14 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
             F = cands[frame_source]
         elif finfo.get("frames_saturated"):
             F, frame_source = 65535, "saturated POINT:FRAMES"
+        if fb == 0 and F > limits.max_frames_without_data:
+            from .errors import LimitExceededError
+            sink.report("LIMIT_FRAMES_WITHOUT_DATA", f"frame count ({frame_source})",
+                        f"{F} frames declared but a frame holds no bytes; exposing "
+                        f"{limits.max_frames_without_data} (Limits.max_frames_without_data)",
+                        raw=F, chosen=limits.max_frames_without_data, severity=Severity.ERROR,
+                        error=LimitExceededError)
+            F = limits.max_frames_without_data
     else:
         trial = finfo.get("trial")
         if "trial" in cands and cands["trial"] > cap and trial is not None:

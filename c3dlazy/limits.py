@@ -36,6 +36,10 @@ class Limits:
         Bytes buffered from a non-seekable stream before the data section starts.
     max_diagnostics:
         Diagnostic records stored (further ones are counted, not stored).
+    max_frames_without_data:
+        Frame count exposed when a frame holds no bytes (no points, no analog):
+        such a count is backed by no data, yet times, frame numbers and
+        ``iter_chunks`` work per frame (C3D-FORMAT.md 9.2, "cap them too").
     """
 
     max_parameter_records: int = 65_536
@@ -48,6 +52,7 @@ class Limits:
     max_read_bytes: int = 1024 * MiB
     max_stream_header_bytes: int = 64 * MiB
     max_diagnostics: int = 10_000
+    max_frames_without_data: int = 65_535
 
     def __post_init__(self) -> None:
         for name in self.__dataclass_fields__:
