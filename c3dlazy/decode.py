@@ -133,7 +133,7 @@ class PointDecoder:
             word = None
             if res is not None or cam is not None:
                 with np.errstate(invalid="ignore", over="ignore"):
-                    word = w4f.astype(np.float32).astype(np.int32)
+                    word = w4f.astype(np.int32)   # truncates; specials fixed by index below
         if missing.size:
             xyz.reshape(-1, 3)[missing] = np.nan
         if res is not None:
