@@ -399,3 +399,47 @@ def test_middle_range_reads_only_its_bytes(rel: str, monkeypatch) -> None:
         src.reads.clear()
         np.asarray(f.points[a:b, 3:5, 1])
         _assert_reads_within(src.reads, D + a * FB, D + b * FB)
+
+
+# --------------------------------------------------------------------------- memory
+def _load_bench():
+    import importlib.util
+    p = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_stream_memory.py"
+    spec = importlib.util.spec_from_file_location("bench_stream_memory", p)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _peak_rss_mb(bench, path: str, kind: str, F: int) -> float:
+    D = os.path.getsize(path) - F * bench.FB
+    return bench.run_child(path, kind, 1024, D, F)["maxrss_mb"]
+
+
+@pytest.fixture(scope="module")
+def big_generated_file(tmp_path_factory):
+    bench = _load_bench()
+    path = str(tmp_path_factory.mktemp("big") / "big.c3d")
+    F = bench.build(path, 192)
+    yield bench, path, F
+    os.remove(path)
+
+
+def test_iter_chunks_pread_memory_is_bounded(big_generated_file) -> None:
+    """Positioned reads: peak RSS stays near the idle interpreter, whatever the file size."""
+    bench, path, F = big_generated_file
+    idle = bench.idle_rss_mb()
+    assert _peak_rss_mb(bench, path, "pread", F) < idle + 64
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "iter_chunks on a memory-mapped file (the default backend for paths) never releases "
+    "the pages of consumed chunks, so every page of the data section stays resident and "
+    "peak RSS grows to the file size (1.1 GB for a 1 GB file; the numpy memmap baseline "
+    "does the same). Fix belongs in c3dlazy/file.py iter_chunks / c3dlazy/source.py "
+    "MmapSource: madvise(MADV_DONTNEED) the byte range of each chunk once decoded (or "
+    "read chunks with pread)."))
+def test_iter_chunks_mmap_memory_is_bounded(big_generated_file) -> None:
+    bench, path, F = big_generated_file
+    idle = bench.idle_rss_mb()
+    assert _peak_rss_mb(bench, path, "mmap", F) < idle + 64
