@@ -1,0 +1,558 @@
+"""The promise checker shared by the fuzz targets and the tests (issue 6).
+
+The promise: for ANY byte string, ``c3dlazy.open()`` followed by reading every
+header field, every parameter value and description, the labels, the
+interpretation and every frame of data (all lazy arrays and ``iter_chunks``),
+in strict and lenient mode, from bytes, from a mapped file and from a
+non-seekable stream
+
+1. ends in correct data or a ``c3dlazy.C3DError`` subclass -- nothing else
+   escapes, and a ``C3DError`` with ``code="INTERNAL"`` (the safety net that
+   turns stray exceptions into C3DError) is a finding too;
+2. finishes in time linear in the file size (enforced by libFuzzer ``-timeout``
+   and by the time budgets of the tests);
+3. allocates memory bounded by the input size plus the configured Limits
+   (checked here structurally: no returned array may be much larger than the
+   input; ``tests/test_memory.py`` measures the allocations);
+4. never fabricates: every value comes from bytes that exist (ranges checked
+   here against the input size) and a strict-mode failure that lenient mode
+   recovers from leaves an ERROR diagnostic.
+
+:func:`check` raises :class:`PromiseBroken` (an ``AssertionError``) when any of
+this does not hold; otherwise it returns one :class:`Outcome` per
+(source, mode).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import os
+import re
+import tempfile
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable
+
+import numpy as np
+
+import c3dlazy
+from c3dlazy.errors import C3DError, Diagnostics, Severity
+
+__all__ = ["PromiseBroken", "Outcome", "NonSeekable", "check", "check_params", "full_read",
+           "SOURCES", "MODES", "replay", "MEM_FACTOR", "MEM_SLACK"]
+
+SOURCES = ("bytes", "mmap", "pread", "stream")
+MODES = ("strict", "lenient")
+
+#: a returned array may hold at most MEM_FACTOR x input size + MEM_SLACK bytes
+#: (float32 points from int16 words are 1.5x, calibrated float32 analogs from
+#: int16 samples 2x the bytes they come from)
+MEM_FACTOR = 4
+MEM_SLACK = 64 * 1024
+#: error codes that are not "a recovery lenient mode must report": limits and
+#: misuse apply in both modes by design
+_BOTH_MODES = ("LIMIT_", "STREAM_", "CLOSED", "NOT_C3D", "FILE_TOO_SMALL")
+
+
+class PromiseBroken(AssertionError):
+    """A broken promise: a stray exception, an INTERNAL error, or a violated invariant."""
+
+    def __init__(self, message: str, *, source: str = "?", mode: str = "?", step: str = "?",
+                 exc: BaseException | None = None) -> None:
+        self.source, self.mode, self.step, self.exc = source, mode, step, exc
+        detail = ""
+        if exc is not None:
+            detail = "\n" + "".join(traceback.format_exception(type(exc), exc,
+                                                               exc.__traceback__))
+        super().__init__(f"[{source}/{mode}] {step}: {message}{detail}")
+
+    @property
+    def signature(self) -> str:
+        """Short identity of the finding (exception type and innermost c3dlazy frame)."""
+        if self.exc is None:
+            return re.sub(r"[0-9.]+", "N", f"{self.step}: {str(self).splitlines()[0]}")[:160]
+        exc = self.exc.__cause__ if isinstance(self.exc, C3DError) and self.exc.__cause__ \
+            else self.exc
+        frames = [f for f in traceback.extract_tb(exc.__traceback__) if "c3dlazy" in f.filename]
+        where = f"{os.path.basename(frames[-1].filename)}:{frames[-1].lineno}" if frames else "?"
+        return f"{type(exc).__name__} at {where}"
+
+
+class NonSeekable(io.RawIOBase):
+    """A forward-only binary stream over ``data`` (a pipe / upload body stand-in)."""
+
+    def __init__(self, data: bytes, piece: int = 0) -> None:
+        self._data = memoryview(bytes(data))
+        self._pos = 0
+        self._piece = piece   # > 0: short reads of at most this many bytes
+
+    def readable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return False
+
+    def readinto(self, b) -> int:
+        n = len(b)
+        if self._piece:
+            n = min(n, self._piece)
+        chunk = self._data[self._pos:self._pos + n]
+        b[:len(chunk)] = chunk
+        self._pos += len(chunk)
+        return len(chunk)
+
+    def read(self, n: int = -1) -> bytes:
+        if n is None or n < 0:
+            n = len(self._data) - self._pos
+        if self._piece:
+            n = min(n, self._piece)
+        chunk = bytes(self._data[self._pos:self._pos + n])
+        self._pos += len(chunk)
+        return chunk
+
+
+@dataclass
+class Outcome:
+    """What happened to one (source, mode) pass."""
+
+    source: str
+    mode: str
+    opened: bool
+    open_error: str | None = None                       # C3DError code raised by open()
+    step_errors: dict[str, str] = field(default_factory=dict)   # lazy step -> C3DError code
+    diagnostics: list[tuple[str, str]] = field(default_factory=list)  # (severity, code)
+    frames: int = 0
+    chunk_frames: int = 0
+    seconds: float = 0.0
+
+    @property
+    def label(self) -> str:
+        return "opened" if self.opened else f"C3DError:{self.open_error}"
+
+
+class _Pass:
+    """One open + full read; every step isolated so one C3DError does not hide others."""
+
+    def __init__(self, data: bytes, source: str, mode: str, limits: c3dlazy.Limits | None,
+                 chunk_frames: int) -> None:
+        self.data = data
+        self.size = len(data)
+        self.source = source
+        self.mode = mode
+        self.limits = limits
+        self.chunk_frames = chunk_frames
+        self.outcome = Outcome(source, mode, False)
+
+    # -- helpers ---------------------------------------------------------------------
+    def broken(self, step: str, message: str, exc: BaseException | None = None) -> PromiseBroken:
+        return PromiseBroken(message, source=self.source, mode=self.mode, step=step, exc=exc)
+
+    def step(self, name: str, fn: Callable[[], Any]) -> Any:
+        try:
+            return fn()
+        except C3DError as exc:
+            if exc.code == "INTERNAL":
+                raise self.broken(name, f"INTERNAL error (safety net hit): {exc}", exc) from exc
+            self.outcome.step_errors[name] = exc.code
+            return None
+        except PromiseBroken:
+            raise
+        except BaseException as exc:  # noqa: BLE001 - that is the point
+            if isinstance(exc, (KeyboardInterrupt, SystemExit)):
+                raise
+            raise self.broken(name, f"{type(exc).__name__} escaped: {exc}", exc) from exc
+
+    def bound(self, name: str, nbytes: int) -> None:
+        limit = MEM_FACTOR * self.size + MEM_SLACK
+        if nbytes > limit:
+            raise self.broken(name, f"returned {nbytes} bytes from a {self.size}-byte input "
+                                    f"(bound {limit}): not backed by the input")
+
+    def within(self, name: str, lo: int, n: int) -> None:
+        if lo < 0 or n < 0 or lo + n > self.size:
+            raise self.broken(name, f"value bytes {lo}..{lo + n} lie outside the "
+                                    f"{self.size}-byte input (fabricated)")
+
+    # -- the pass ---------------------------------------------------------------------
+    def open(self, path: str | None):
+        src: Any
+        kw: dict[str, Any] = {}
+        if self.source == "bytes":
+            src = self.data
+        elif self.source == "mmap":
+            src = path
+        elif self.source == "pread":
+            src, kw = path, {"backend": "pread"}
+        elif self.source == "stream":
+            src = NonSeekable(self.data, piece=0)
+        else:
+            raise ValueError(self.source)
+        try:
+            return c3dlazy.open(src, mode=self.mode, limits=self.limits, **kw)
+        except C3DError as exc:
+            if exc.code == "INTERNAL":
+                raise self.broken("open", f"INTERNAL error (safety net hit): {exc}", exc) from exc
+            self.outcome.open_error = exc.code
+            return None
+        except BaseException as exc:  # noqa: BLE001
+            if isinstance(exc, (KeyboardInterrupt, SystemExit)):
+                raise
+            raise self.broken("open", f"{type(exc).__name__} escaped: {exc}", exc) from exc
+
+    def run(self, path: str | None) -> Outcome:
+        t0 = time.perf_counter()
+        f = self.open(path)
+        if f is not None:
+            self.outcome.opened = True
+            try:
+                full_read(f, self)
+            finally:
+                self.step("close", f.close)
+                self.outcome.diagnostics = [(d.severity.value, d.code) for d in
+                                            self._diags(f)]
+        self.outcome.seconds = time.perf_counter() - t0
+        return self.outcome
+
+    @staticmethod
+    def _diags(f) -> list:
+        try:
+            return list(f._sink)
+        except Exception:  # noqa: BLE001
+            return []
+
+
+def _header(f, p: _Pass) -> None:
+    h = f.header
+    for fld in dataclasses.fields(h):
+        v = getattr(h, fld.name)
+        if isinstance(v, float):
+            float(v)
+    for ev in h.events:
+        str(ev.label), float(ev.time), bool(ev.display)
+    repr(h)
+    h.long_event_labels
+    # resolved layout / file properties
+    for name in ("mode", "processor", "point_count", "analog_channel_count",
+                 "analog_samples_per_frame", "point_rate", "analog_rate", "frame_count",
+                 "first_frame", "storage", "closed", "name"):
+        getattr(f, name)
+    lay = f.layout
+    repr(lay), lay.frame_bytes, lay.data_offset, lay.data_end, lay.record_dtype()
+    repr(f)
+
+
+def _interpretation(f, p: _Pass) -> None:
+    d = dict(f.interpretation)
+    repr(d)
+    for diag in f.diagnostics:
+        str(diag), diag.as_dict()
+
+
+def _parameters(f, p: _Pass) -> None:
+    idx = f.parameter_index
+    params = list(f.parameters.values()) + list(idx.duplicates)
+    for prm in params:
+        ref = prm.record
+        p.within(f"parameter {prm.key} value", ref.data_offset, ref.data_size)
+        p.within(f"parameter {prm.key} description", ref.desc_offset, ref.desc_size)
+        p.step(f"parameter {prm.key}.value", lambda prm=prm: _value(prm, p))
+        p.step(f"parameter {prm.key}.description", lambda prm=prm: str(prm.description))
+        p.step(f"parameter {prm.key} repr", lambda prm=prm: repr(prm))
+        prm.name, prm.type, prm.dims, prm.locked, prm.size
+    for g in list(f.groups.values()):
+        p.step(f"group {g.name}.description", lambda g=g: str(g.description))
+        repr(g), len(g)
+
+
+def _value(prm, p: _Pass) -> None:
+    v = prm.value
+    ref = prm.record
+    if isinstance(v, list):
+        if len(v) > max(ref.data_size, 65536):
+            raise p.broken(f"parameter {prm.key}.value",
+                           f"{len(v)} strings from {ref.data_size} bytes")
+        for s in v:
+            str(s)
+    elif isinstance(v, np.ndarray):
+        described = int(np.prod([d for d in v.shape if d], dtype=object))
+        if v.size == 0 and described > max(ref.data_size, 65535):
+            # tolist() / repr() of such an empty array builds `described` Python lists
+            raise p.broken(f"parameter {prm.key}.value",
+                           f"empty value of shape {v.shape} from {ref.data_size} bytes")
+        if v.nbytes > 4 * ref.data_size + 64:
+            raise p.broken(f"parameter {prm.key}.value",
+                           f"{v.nbytes} bytes decoded from {ref.data_size}")
+    if ref.type != -1:
+        prm.flat()
+        if ref.type in (1, 2):
+            prm.unsigned
+    else:
+        prm.strings
+
+
+def _labels(f, p: _Pass) -> None:
+    for name in ("point_labels", "analog_labels"):
+        labels = p.step(name, lambda name=name: getattr(f, name))
+        if labels is not None:
+            for s in labels:
+                str(s)
+
+
+_ARRAYS = ("points", "residuals", "camera_masks", "analogs", "raw_analogs")
+
+
+def _arrays(f, p: _Pass) -> None:
+    lay = f.layout
+    fb = lay.frame_bytes
+    if p.source != "stream" and fb and lay.frame_count:
+        end = lay.data_offset + lay.frame_count * fb
+        if end > p.size:
+            raise p.broken("layout", f"{lay.frame_count} frames of {fb} bytes from byte "
+                                     f"{lay.data_offset} end at {end}, past the {p.size}-byte "
+                                     "input (fabricated frames)")
+    for name in _ARRAYS:
+        arr = p.step(name, lambda name=name: getattr(f, name))
+        if arr is None:
+            continue
+        shape = arr.shape
+        nbytes = int(np.prod(shape, dtype=object)) * arr.dtype.itemsize
+        if p.source == "stream":
+            # random access on a stream is refused (a C3DError) unless there is nothing to read
+            p.step(f"np.asarray({name})", lambda arr=arr: np.asarray(arr))
+            continue
+        p.bound(name, nbytes)
+        out = p.step(f"np.asarray({name})", lambda arr=arr: np.asarray(arr))
+        if out is not None:
+            if out.shape != shape:
+                raise p.broken(f"np.asarray({name})", f"shape {out.shape}, declared {shape}")
+            p.bound(name, out.nbytes)
+        if shape and shape[0] > 1:
+            p.step(f"{name}[::-3]", lambda arr=arr: arr[::-3])
+            p.step(f"{name}[[0, -1]]", lambda arr=arr: arr[[0, -1]])
+            p.step(f"{name}[-1]", lambda arr=arr: arr[-1])
+
+
+def _chunks(f, p: _Pass) -> None:
+    k = p.chunk_frames
+
+    def run():
+        n = 0
+        nchunks = 0
+        for ch in f.iter_chunks(frames=k):
+            if ch.start != n:
+                raise p.broken("iter_chunks", f"chunk starts at {ch.start}, expected {n}")
+            n = ch.stop
+            nchunks += 1
+            if p.source != "stream" or True:
+                for a in (ch.points, ch.residuals, ch.camera_masks, ch.analogs):
+                    p.bound("iter_chunks", a.nbytes)
+            lim = p.limits or c3dlazy.Limits()
+            if nchunks > 4 * (p.size + 1024) + getattr(lim, "max_frames_without_data", 0):
+                raise p.broken("iter_chunks", f"{nchunks} chunks from a {p.size}-byte input "
+                                              "(time not linear in the input size)")
+        if n > f.frame_count:
+            raise p.broken("iter_chunks", f"{n} frames yielded, {f.frame_count} declared")
+        p.outcome.frames = n
+        return n
+
+    p.step("iter_chunks", run)
+    p.outcome.chunk_frames = k
+
+
+def _times(f, p: _Pass) -> None:
+    # frames without bytes (no points, no analog) are bounded by a Limit, not by the input
+    lim = p.limits or c3dlazy.Limits()
+    extra = 8 * getattr(lim, "max_frames_without_data", 0) if f.layout.frame_bytes == 0 else 0
+
+    def bounded(name, get):
+        a = get()
+        if isinstance(a, np.ndarray):
+            p.bound(name, a.nbytes - extra)
+        return a
+    p.step("point_times", lambda: bounded("point_times", lambda: f.point_times[:]))
+    p.step("analog_times", lambda: bounded("analog_times", lambda: f.analog_times[:]))
+    p.step("frame_numbers", lambda: bounded("frame_numbers", lambda: f.frame_numbers))
+
+
+def full_read(f, p: _Pass) -> None:
+    """Read everything the promise lists from an open file ``f``."""
+    p.step("header", lambda: _header(f, p))
+    p.step("parameters", lambda: _parameters(f, p))
+    p.step("labels", lambda: _labels(f, p))
+    if p.source == "stream":
+        # a stream is read once, forward: chunks first, then the (refused) random access
+        _chunks(f, p)
+        p.step("calibration", lambda: f.calibration)
+        _arrays(f, p)
+    else:
+        p.step("calibration", lambda: f.calibration)
+        _arrays(f, p)
+        _chunks(f, p)
+    p.step("times", lambda: _times(f, p))
+    p.step("interpretation", lambda: _interpretation(f, p))
+
+
+def _chunk_size(data: bytes) -> int:
+    # deterministic per input, exercises both tiny and large chunks
+    return (1, 2, 3, 7, 64, 1024)[len(data) % 6]
+
+
+def check(data: bytes, *, sources: Iterable[str] = ("bytes",), modes: Iterable[str] = MODES,
+          limits: c3dlazy.Limits | None = None, chunk_frames: int | None = None,
+          tmpdir: str | None = None, time_budget: float | None = None) -> list[Outcome]:
+    """Run the full-read promise on ``data``; raise :class:`PromiseBroken` on any violation."""
+    data = bytes(data)
+    sources = tuple(sources)
+    modes = tuple(modes)
+    k = chunk_frames or _chunk_size(data)
+    path = None
+    tmp = None
+    outcomes: list[Outcome] = []
+    try:
+        if any(s in ("mmap", "pread") for s in sources):
+            fd, path = tempfile.mkstemp(suffix=".c3d", dir=tmpdir or _tmpdir())
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(data)
+            tmp = path
+        for source in sources:
+            by_mode: dict[str, Outcome] = {}
+            for mode in modes:
+                o = _Pass(data, source, mode, limits, k).run(path)
+                by_mode[mode] = o
+                outcomes.append(o)
+                if time_budget is not None and o.seconds > time_budget:
+                    raise PromiseBroken(f"took {o.seconds:.2f} s for {len(data)} bytes "
+                                        f"(budget {time_budget} s)", source=source, mode=mode,
+                                        step="time")
+            _reported(by_mode, source)
+    finally:
+        if tmp is not None:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+    return outcomes
+
+
+def _reported(by_mode: dict[str, Outcome], source: str) -> None:
+    """Promise 4: what strict refuses and lenient recovers must leave an ERROR diagnostic."""
+    s, l = by_mode.get("strict"), by_mode.get("lenient")
+    if s is None or l is None or not l.opened:
+        return
+    refused = s.open_error if not s.opened else None
+    if refused is None or refused.startswith(_BOTH_MODES):
+        return
+    if not any(sev == Severity.ERROR.value for sev, _ in l.diagnostics):
+        raise PromiseBroken(f"strict mode refuses the file ({refused}) but lenient mode opened "
+                            f"it without an ERROR diagnostic: {l.diagnostics[:10]}",
+                            source=source, mode="lenient", step="diagnostics")
+
+
+_TMP: str | None = None
+
+
+def _tmpdir() -> str:
+    global _TMP
+    if _TMP is None:
+        shm = "/dev/shm"
+        _TMP = shm if os.path.isdir(shm) and os.access(shm, os.W_OK) else tempfile.gettempdir()
+    return _TMP
+
+
+# -- the parameter walk alone -------------------------------------------------------------
+
+_FMTS = ("intel", "dec", "mips")
+_STD_KEYS = ("POINT:USED", "POINT:SCALE", "POINT:RATE", "POINT:DATA_START", "POINT:FRAMES",
+             "POINT:LABELS", "POINT:UNITS", "ANALOG:USED", "ANALOG:SCALE", "ANALOG:OFFSET",
+             "ANALOG:GEN_SCALE", "ANALOG:RATE", "ANALOG:FORMAT", "ANALOG:LABELS",
+             "TRIAL:ACTUAL_START_FIELD", "EVENT:TIMES", "FORCE_PLATFORM:CHANNEL")
+
+
+def params_input(section: bytes, fmt: str = "intel", mode: str = "lenient") -> bytes:
+    """Encode a parameter section as an input of :func:`check_params`."""
+    sel = _FMTS.index(fmt) | (0x80 if mode == "strict" else 0)
+    return bytes([sel]) + section
+
+
+def check_params(data: bytes, limits: c3dlazy.Limits | None = None) -> str:
+    """The parameter walk alone: byte 0 selects the format and mode, the rest is the section.
+
+    Runs :func:`c3dlazy.parameters.walk_records` and :class:`ParameterIndex` on it
+    (as if the section started at block 2), decodes every value, and checks the
+    walk's invariants (records inside the section, strictly forward, bounded).
+    Returns ``"ok"`` or the C3DError code; raises :class:`PromiseBroken`.
+    """
+    from c3dlazy.numbers import FORMATS
+    from c3dlazy.parameters import ParameterIndex, walk_records
+
+    data = bytes(data)
+    if not data:
+        return "empty"
+    sel, section = data[0], data[1:]
+    fmt = FORMATS[_FMTS[(sel & 0x7F) % 3]]
+    mode = "strict" if sel & 0x80 else "lenient"
+    limits = limits or c3dlazy.Limits()
+    base = 512
+    hard = base + min(len(section), 255 * 512)
+    section = section[:hard - base]
+    soft = base + 512 * (section[2] if len(section) > 2 else 0)
+    sink = Diagnostics(mode)
+    p = _Pass(data, "params", mode, limits, 1)
+    p.size = hard
+
+    def walk():
+        w = walk_records(section, base, hard, soft, fmt, sink, limits,
+                         data_start_limit=bool(sel & 0x40))
+        last = -1
+        if len(w.records) > limits.max_parameter_records:
+            raise p.broken("walk", f"{len(w.records)} records kept (limit "
+                                   f"{limits.max_parameter_records})")
+        for r in w.records:
+            if not (base + 4 <= r.offset < hard) or r.offset <= last:
+                raise p.broken("walk", f"record at {r.offset} outside [{base + 4}, {hard}) or "
+                                       f"not after the previous one at {last}")
+            last = r.offset
+            p.within(f"record {r.name_raw!r} value", r.data_offset, r.data_size)
+            p.within(f"record {r.name_raw!r} description", r.desc_offset, r.desc_size)
+        return w
+
+    try:
+        w = p.step("walk", walk)
+        if w is None:
+            return next(iter(p.outcome.step_errors.values()))
+        idx = p.step("index", lambda: ParameterIndex(w, section, base, fmt, sink, limits))
+        if idx is None:
+            return next(iter(p.outcome.step_errors.values()))
+
+        class _F:   # the parts of C3DFile that _parameters() looks at
+            parameter_index = idx
+            parameters = idx.parameters
+            groups = idx.groups
+
+        p.size = len(section) + base
+        _parameters(_F, p)
+        for key in _STD_KEYS:
+            p.step(f"find {key}", lambda key=key: idx.find(key))
+        p.step("strings POINT:LABELS", lambda: idx.strings("POINT:LABELS"))
+        p.step("numbers ANALOG:SCALE", lambda: idx.numbers("ANALOG:SCALE"))
+        p.step("numbers ANALOG:OFFSET", lambda: idx.numbers("ANALOG:OFFSET"))
+        for d in sink:
+            str(d), d.as_dict()
+    except PromiseBroken as exc:
+        exc.source = "params"
+        raise
+    return "ok" if not p.outcome.step_errors else next(iter(p.outcome.step_errors.values()))
+
+
+# -- replay ------------------------------------------------------------------------------
+
+def replay(path: str | os.PathLike, *, sources: Iterable[str] = SOURCES) -> list[Outcome] | str:
+    """Replay one saved input: ``params-*`` files through :func:`check_params`, others in full."""
+    name = os.path.basename(os.fspath(path))
+    with open(path, "rb") as fh:
+        data = fh.read()
+    if name.startswith("params-"):
+        return check_params(data)
+    return check(data, sources=sources, time_budget=10.0)

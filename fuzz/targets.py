@@ -1,0 +1,78 @@
+"""atheris harnesses, one per entry point: ``python -m fuzz.targets NAME [libFuzzer args] [CORPUS...]``.
+
+``full``    ``c3dlazy.open(bytes)`` and a mapped file, strict and lenient, then the
+            full read of :func:`fuzz.promise.check` (header, parameters, labels,
+            interpretation, every array, ``iter_chunks``)
+``stream``  the same from a non-seekable stream (header buffered, frames read forward)
+``params``  the parameter walk alone: ``walk_records`` + ``ParameterIndex`` + every
+            value (:func:`fuzz.promise.check_params`; byte 0 selects format and mode)
+
+``--structured`` (default for ``full`` and ``stream``) installs the structure-aware
+custom mutator of :mod:`fuzz.mutate`, which keeps the key, the parameter pointer and
+the processor byte valid most of the time so inputs reach the walk, the layout and
+the data decoders. ``--plain`` turns it off.
+
+A broken promise raises :class:`fuzz.promise.PromiseBroken` out of the harness,
+which libFuzzer records as a crash (``crash-*`` under ``-artifact_prefix``).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import atheris
+
+with atheris.instrument_imports(include=["c3dlazy"]):
+    import c3dlazy  # noqa: F401 - instrumented for coverage feedback
+    import c3dlazy.parameters  # noqa: F401
+
+from fuzz import mutate, promise  # noqa: E402 - after instrumentation
+
+#: the full-file targets use a small read budget: arrays never legitimately need more for
+#: inputs of -max_len bytes, and an overrun shows as LIMIT_READ_BYTES, not as a huge RSS
+LIMITS = c3dlazy.Limits(max_read_bytes=64 * 1024 * 1024)
+
+
+def target_full(data: bytes) -> None:
+    promise.check(data, sources=("bytes", "mmap"), limits=LIMITS)
+
+
+def target_stream(data: bytes) -> None:
+    promise.check(data, sources=("stream",), limits=LIMITS)
+
+
+def target_params(data: bytes) -> None:
+    promise.check_params(data)
+
+
+TARGETS = {"full": target_full, "stream": target_stream, "params": target_params}
+STRUCTURED_DEFAULT = {"full": True, "stream": True, "params": False}
+
+
+def _custom_mutator(data: bytes, max_size: int, seed: int) -> bytes:
+    return mutate.custom_mutator(data, max_size, seed, fuzz_mutate=atheris.Mutate)
+
+
+def main(argv: list[str] | None = None) -> None:
+    argv = list(sys.argv if argv is None else argv)
+    if len(argv) < 2 or argv[1] not in TARGETS:
+        sys.stderr.write(f"usage: python -m fuzz.targets {{{','.join(TARGETS)}}} "
+                         "[--structured|--plain] [libFuzzer args] [CORPUS...]\n")
+        raise SystemExit(2)
+    name = argv.pop(1)
+    structured = STRUCTURED_DEFAULT[name]
+    for flag, value in (("--structured", True), ("--plain", False)):
+        if flag in argv:
+            argv.remove(flag)
+            structured = value
+    kw = {"custom_mutator": _custom_mutator} if structured else {}
+    os.environ.setdefault("PYTHONWARNINGS", "ignore")
+    import warnings
+    warnings.simplefilter("ignore")       # numpy RuntimeWarnings on hostile reals: not findings
+    atheris.Setup(argv, TARGETS[name], **kw)
+    atheris.Fuzz()
+
+
+if __name__ == "__main__":
+    main()
