@@ -452,7 +452,12 @@ class C3DFile:
                 recs = self._reader.records_from_bytes(data, hi - lo)
             else:
                 recs = self._reader.records(lo, hi)
-            yield self._chunk(lo, recs)
+            chunk = self._chunk(lo, recs)
+            del recs
+            if hasattr(self._source, "release"):
+                # decoded chunks are copies: the mapped pages behind them can go
+                self._source.release(lay.frame_offset(lo), (hi - lo) * lay.frame_bytes)
+            yield chunk
 
     def _per_item(self, key: str, count: int) -> list[str]:
         """A merged per-point/per-channel text list, padded with "" (reported) or cut to count."""

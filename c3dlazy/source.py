@@ -133,6 +133,24 @@ class MmapSource:
     def read(self, offset: int, n: int, what: str = "bytes") -> bytes:
         return bytes(self.view(offset, n, what))
 
+    def release(self, offset: int, n: int) -> None:
+        """Tell the kernel the pages of ``[offset, offset + n)`` are no longer needed.
+
+        Streaming over a mapping otherwise keeps every page it touched resident, so
+        the process's RSS would grow to the file size. Dropping clean pages of a
+        read-only file mapping is safe: a later access faults them in again.
+        """
+        if self._mm is None or n <= 0 or not hasattr(self._mm, "madvise"):
+            return
+        page = mmap.PAGESIZE
+        start = (offset // page) * page
+        end = min(self._size, offset + n)
+        if end > start:
+            try:
+                self._mm.madvise(getattr(mmap, "MADV_DONTNEED", 4), start, end - start)
+            except (OSError, ValueError):
+                pass
+
     def close(self) -> None:
         if self._fd < 0:
             return

@@ -432,13 +432,6 @@ def test_iter_chunks_pread_memory_is_bounded(big_generated_file) -> None:
     assert _peak_rss_mb(bench, path, "pread", F) < idle + 96
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "iter_chunks on a memory-mapped file (the default backend for paths) never releases "
-    "the pages of consumed chunks, so every page of the data section stays resident and "
-    "peak RSS grows with the file size (1.1 GB for a 1 GB file; the numpy memmap baseline "
-    "does the same). Fix belongs in c3dlazy/file.py iter_chunks / c3dlazy/source.py "
-    "MmapSource: madvise(MADV_DONTNEED) the byte range of each chunk once decoded (tried: "
-    "peak RSS then equals the idle interpreter), or read chunks with pread."))
 def test_iter_chunks_mmap_memory_is_bounded(big_generated_file) -> None:
     bench, path, F = big_generated_file
     # measured against the bounded pread run of the same file, same session
