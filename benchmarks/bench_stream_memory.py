@@ -3,7 +3,7 @@
 
 Builds a synthetic Intel float C3D file on disk (header + parameter section written here
 from C3D-FORMAT.md 2-3, frames generated with numpy in chunks; it does not use c3dlazy's
-writer), then, each in a fresh subprocess so that ``ru_maxrss`` is the peak of that run
+writer), then, each in a fresh subprocess so that its ``VmHWM`` is the peak of that run
 alone:
 
 * ``c3dlazy`` -- ``iter_chunks(frames=N)`` with each backend (mmap, pread, stream), decoding
@@ -113,6 +113,14 @@ def build(path: str, size_mb: int) -> int:
 CHILD = r"""
 import json, resource, sys, time
 import numpy as np
+
+def hwm_mb():
+    # VmHWM belongs to this process image: unlike ru_maxrss it is not inherited from the
+    # (large) parent through fork + exec
+    for line in open("/proc/self/status"):
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 path, kind, frames, D, F, P, A, S = sys.argv[1], sys.argv[2], int(sys.argv[3]), \
     int(sys.argv[4]), int(sys.argv[5]), int(sys.argv[6]), int(sys.argv[7]), int(sys.argv[8])
 W = 4 * P + A * S
@@ -141,7 +149,7 @@ else:
     assert n == F
 dt = time.perf_counter() - t0
 print(json.dumps({"kind": kind, "seconds": dt, "frames": n,
-                  "maxrss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                  "maxrss_mb": hwm_mb(),
                   "check": check}))
 """
 
@@ -153,8 +161,8 @@ def run_child(path: str, kind: str, frames: int, D: int, F: int) -> dict:
 
 
 def idle_rss_mb() -> float:
-    code = ("import resource, numpy, c3dlazy; "
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)")
+    code = ("import numpy, c3dlazy; print(next(int(l.split()[1]) / 1024 for l in "
+            "open('/proc/self/status') if l.startswith('VmHWM:')))")
     return float(subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
                                 text=True).stdout)
 

@@ -358,19 +358,40 @@ class StreamSource:
             del self._buf[:drop]
             self._base = offset
 
-    def read_forward(self, offset: int, n: int, what: str = "frames") -> bytes:
+    def read_forward(self, offset: int, n: int, what: str = "frames") -> bytearray:
         """Read ``n`` bytes at ``offset`` (>= the current position) and drop what precedes."""
         self.release_before(offset)
         if offset != self._base:
             raise TruncatedError(f"{what}: stream ended before byte {offset}", code="TRUNCATED",
                                  where=what, offset=self._base)
-        self._fill(offset + n)
-        got = min(n, len(self._buf))
-        data = bytes(self._buf[:got])
-        del self._buf[:got]
+        # one buffer of exactly n bytes, filled in place: what was buffered, then readinto
+        out = bytearray(n)
+        have = min(n, len(self._buf))
+        out[:have] = self._buf[:have]
+        del self._buf[:have]
+        got = have
+        view = memoryview(out)
+        while got < n and not self._eof:
+            try:
+                if hasattr(self._stream, "readinto"):
+                    k = self._stream.readinto(view[got:])
+                else:
+                    part = self._stream.read(n - got)
+                    k = len(part)
+                    view[got:got + k] = part
+            except (OSError, ValueError) as exc:
+                raise TruncatedError(f"stream read failed: {exc}", code="TRUNCATED",
+                                     offset=self._base + got) from None
+            if not k:
+                self._eof = True
+                break
+            got += k
+        view.release()
         self._base += got
         self.bytes_read += got
-        return data
+        if got < n:
+            del out[got:]
+        return out
 
     def close(self) -> None:
         self._buf = bytearray()
