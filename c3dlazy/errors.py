@@ -13,6 +13,8 @@ import enum
 from dataclasses import dataclass
 from typing import Any, Iterator
 
+import numpy as np
+
 __all__ = [
     "C3DError",
     "NotC3DError",
@@ -82,9 +84,14 @@ def guard(what: str) -> Iterator[None]:
     as :class:`C3DError` (``code="INTERNAL"``, original as ``__cause__``) so the
     "only C3DError escapes" contract holds; resource exhaustion becomes
     :class:`LimitExceededError`. Fix the source of any INTERNAL error.
+
+    Floating-point errors are ignored inside: hostile reals overflow, underflow and
+    turn NaN, the decoders handle those IEEE results, and a caller's global
+    ``np.seterr(all="raise")`` must not change what a file decodes to.
     """
     try:
-        yield
+        with np.errstate(all="ignore"):
+            yield
     except C3DError:
         raise
     except (MemoryError, RecursionError) as exc:

@@ -421,8 +421,14 @@ class C3DFile:
         if not isinstance(frames, int) or frames < 1:
             raise ValueError("frames must be a positive int")
         self._check_open()
-        with guard("iter_chunks"):
-            yield from self._iter_chunks(frames)
+        chunks = self._iter_chunks(frames)
+        while True:
+            # guarded per chunk: the consumer's code between chunks runs in its own context
+            with guard("iter_chunks"):
+                chunk = next(chunks, None)
+            if chunk is None:
+                return
+            yield chunk
 
     def _iter_chunks(self, frames: int) -> Iterator[Chunk]:
         lay = self.layout
@@ -532,25 +538,16 @@ def open(source: SourceLike, mode: str = "strict", limits: Limits | None = None,
         getattr(source, "name", f"<{type(source).__name__}>")
     src, owns = make_source(source, backend, max_stream_buffer=limits.max_stream_header_bytes)
     try:
-        header, fmt, psh = read_header(src, sink)
-        index = _read_parameters(src, header, psh, fmt, sink, limits)
-        size = src.size
-        layout, interp = resolve_layout(header, index, fmt, size, sink, limits, engine)
-        return C3DFile(src, owns, header, fmt, index, layout, interp, sink, engine, limits,
-                       str(name))
+        # a stray exception is a bug, not a file problem: guard() still surfaces it as
+        # C3DError (INTERNAL, original as __cause__) and sets the float-error context
+        with guard("parsing"):
+            header, fmt, psh = read_header(src, sink)
+            index = _read_parameters(src, header, psh, fmt, sink, limits)
+            size = src.size
+            layout, interp = resolve_layout(header, index, fmt, size, sink, limits, engine)
+            return C3DFile(src, owns, header, fmt, index, layout, interp, sink, engine,
+                           limits, str(name))
     except C3DError:
         if owns:
             src.close()
         raise
-    except (MemoryError, RecursionError) as exc:
-        if owns:
-            src.close()
-        raise LimitExceededError(f"resource exhausted while opening: {type(exc).__name__}",
-                                 code="LIMIT_RESOURCES") from None
-    except Exception as exc:  # noqa: BLE001 - see errors.guard: no other type may escape
-        if owns:
-            src.close()
-        # A bug, not a file problem: still surfaced as C3DError so callers can rely on
-        # the contract, with the original type in the message for the bug report.
-        raise C3DError(f"internal error while parsing: {type(exc).__name__}: {exc}",
-                       code="INTERNAL") from exc

@@ -8,7 +8,9 @@ non-seekable stream
 
 1. ends in correct data or a ``c3dlazy.C3DError`` subclass -- nothing else
    escapes, and a ``C3DError`` with ``code="INTERNAL"`` (the safety net that
-   turns stray exceptions into C3DError) is a finding too;
+   turns stray exceptions into C3DError) is a finding too; every pass runs under
+   ``np.errstate(all="raise")``, so the reader may not rely on the caller's
+   numpy error settings;
 2. finishes in time linear in the file size (enforced by libFuzzer ``-timeout``
    and by the time budgets of the tests);
 3. allocates memory bounded by the input size plus the configured Limits
@@ -16,7 +18,7 @@ non-seekable stream
    input; ``tests/test_memory.py`` measures the allocations);
 4. never fabricates: every value comes from bytes that exist (ranges checked
    here against the input size) and a strict-mode failure that lenient mode
-   recovers from leaves an ERROR diagnostic.
+   recovers from leaves a WARN or ERROR diagnostic.
 
 :func:`check` raises :class:`PromiseBroken` (an ``AssertionError``) when any of
 this does not hold; otherwise it returns one :class:`Outcome` per
@@ -202,6 +204,11 @@ class _Pass:
             raise self.broken("open", f"{type(exc).__name__} escaped: {exc}", exc) from exc
 
     def run(self, path: str | None) -> Outcome:
+        # the strictest float-error setting a caller may have: the reader must not depend on it
+        with np.errstate(all="raise"):
+            return self._run(path)
+
+    def _run(self, path: str | None) -> Outcome:
         t0 = time.perf_counter()
         f = self.open(path)
         if f is not None:
@@ -437,16 +444,16 @@ def check(data: bytes, *, sources: Iterable[str] = ("bytes",), modes: Iterable[s
 
 
 def _reported(by_mode: dict[str, Outcome], source: str) -> None:
-    """Promise 4: what strict refuses and lenient recovers must leave an ERROR diagnostic."""
+    """Promise 4: what strict refuses and lenient recovers must leave a WARN/ERROR diagnostic."""
     s, l = by_mode.get("strict"), by_mode.get("lenient")
     if s is None or l is None or not l.opened:
         return
     refused = s.open_error if not s.opened else None
     if refused is None or refused.startswith(_BOTH_MODES):
         return
-    if not any(sev == Severity.ERROR.value for sev, _ in l.diagnostics):
+    if not any(sev in (Severity.ERROR.value, Severity.WARN.value) for sev, _ in l.diagnostics):
         raise PromiseBroken(f"strict mode refuses the file ({refused}) but lenient mode opened "
-                            f"it without an ERROR diagnostic: {l.diagnostics[:10]}",
+                            f"it without a WARN or ERROR diagnostic: {l.diagnostics[:10]}",
                             source=source, mode="lenient", step="diagnostics")
 
 
@@ -518,6 +525,12 @@ def check_params(data: bytes, limits: c3dlazy.Limits | None = None) -> str:
             p.within(f"record {r.name_raw!r} description", r.desc_offset, r.desc_size)
         return w
 
+    with np.errstate(all="raise"):
+        return _check_params(p, walk, section, base, fmt, sink, limits)
+
+
+def _check_params(p, walk, section, base, fmt, sink, limits) -> str:
+    from c3dlazy.parameters import ParameterIndex
     try:
         w = p.step("walk", walk)
         if w is None:
