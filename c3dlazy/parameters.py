@@ -548,6 +548,9 @@ class _NameMap(Mapping):
         if not isinstance(key, str):
             raise ParameterNotFound(f"keys are strings, not {type(key).__name__}",
                                     code="PARAM_NOT_FOUND", where=repr(key))
+        exact = self._data().get(key)
+        if exact is not None:   # the mapping's own keys (names may contain ':')
+            return exact
         if self._kind == "groups":
             return self._index.group(key)
         return self._index.get(key)

@@ -259,7 +259,11 @@ def _interpretation(f, p: _Pass) -> None:
 
 def _parameters(f, p: _Pass) -> None:
     idx = f.parameter_index
-    params = list(f.parameters.values()) + list(idx.duplicates)
+    try:   # enumerating the mappings is pure bookkeeping: it may not fail at all
+        params = list(f.parameters.values()) + list(idx.duplicates)
+        groups = list(f.groups.values())
+    except Exception as exc:  # noqa: BLE001
+        raise p.broken("enumerate parameters", f"{type(exc).__name__}: {exc}", exc) from exc
     for prm in params:
         ref = prm.record
         p.within(f"parameter {prm.key} value", ref.data_offset, ref.data_size)
@@ -268,7 +272,7 @@ def _parameters(f, p: _Pass) -> None:
         p.step(f"parameter {prm.key}.description", lambda prm=prm: str(prm.description))
         p.step(f"parameter {prm.key} repr", lambda prm=prm: repr(prm))
         prm.name, prm.type, prm.dims, prm.locked, prm.size
-    for g in list(f.groups.values()):
+    for g in groups:
         p.step(f"group {g.name}.description", lambda g=g: str(g.description))
         repr(g), len(g)
 
