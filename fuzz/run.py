@@ -7,7 +7,8 @@
 ``python -m fuzz.run --minutes 60``
     Long campaign: the minutes are split over the targets, which run one after
     the other (one libFuzzer process at a time), each with ``-rss_limit_mb`` and
-    ``-timeout``, on a persistent corpus in ``fuzz/work/corpus/<target>``.
+    ``-timeout``, on a persistent corpus in ``fuzz/work/corpus/<target>``,
+    restarted every ``--slice-seconds`` (atheris leaks non-bool comparison results).
     Prints and writes (``fuzz/work/campaign-*.json``) per target: executions,
     exec/s, coverage (``cov:``/``ft:``) at start and end, corpus growth and
     findings (``fuzz/work/artifacts/<target>/crash-*`` etc.).
@@ -121,6 +122,38 @@ def parse_log(text: str) -> dict:
 
 
 def run_target(target: str, seconds: int, *, smoke: bool, rss_limit_mb: int, timeout: int,
+               max_len: int, extra: list[str], slice_seconds: int = 0) -> dict:
+    """Fuzz one target for ``seconds``, restarted every ``slice_seconds`` (0: one run).
+
+    Restarting bounds RSS: atheris keeps a reference to the result of every instrumented
+    rich comparison that is not a bool (numpy arrays), ~50 KB per execution here. The
+    corpus directory carries the progress from one slice to the next.
+    """
+    if not slice_seconds or slice_seconds >= seconds:
+        return _run_slice(target, seconds, smoke=smoke, rss_limit_mb=rss_limit_mb,
+                          timeout=timeout, max_len=max_len, extra=extra)
+    parts = []
+    left = seconds
+    while left > 0:
+        n = min(slice_seconds, left)
+        parts.append(_run_slice(target, n, smoke=smoke, rss_limit_mb=rss_limit_mb,
+                                timeout=timeout, max_len=max_len, extra=extra))
+        left -= n
+    first, last = parts[0], parts[-1]
+    execs = sum(p["executions"] for p in parts)
+    wall = sum(p["wall_s"] for p in parts)
+    return {"target": target, "seconds": seconds, "slices": len(parts),
+            "start": first["start"], "end": last["end"], "executions": execs,
+            "exec_per_s": int(execs / max(1.0, sum(p["seconds"] for p in parts))),
+            "new_units": sum(p["new_units"] for p in parts),
+            "peak_rss_mb": max(p["peak_rss_mb"] for p in parts), "wall_s": round(wall, 1),
+            "returncode": max(abs(p["returncode"]) for p in parts),
+            "findings": [f for p in parts for f in p["findings"]],
+            "log": [p["log"] for p in parts], "corpus_files": last["corpus_files"],
+            "done": all(p["done"] for p in parts)}
+
+
+def _run_slice(target: str, seconds: int, *, smoke: bool, rss_limit_mb: int, timeout: int,
                max_len: int, extra: list[str]) -> dict:
     seeds = ensure_seeds()
     corpus, seed_dirs = _prepare_corpus(target, seeds, smoke)
@@ -130,6 +163,8 @@ def run_target(target: str, seconds: int, *, smoke: bool, rss_limit_mb: int, tim
     logs.mkdir(parents=True, exist_ok=True)
     before = {p.name for p in art.iterdir()}
     log = logs / f"{target}-{'smoke' if smoke else 'campaign'}-{time.strftime('%Y%m%d-%H%M%S')}.log"
+    while log.exists():
+        log = log.with_name(log.stem + "x.log")
     cmd = [sys.executable, "-m", "fuzz.targets", target,
            f"-max_total_time={seconds}", f"-rss_limit_mb={rss_limit_mb}", f"-timeout={timeout}",
            f"-max_len={max_len}", f"-artifact_prefix={art}/", f"-dict={DICTIONARY}",
@@ -177,6 +212,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--timeout", type=int, default=20, help="libFuzzer -timeout per input (s)")
     ap.add_argument("--max-len", type=int, default=32 * 1024)
     ap.add_argument("--no-replay", action="store_true")
+    ap.add_argument("--slice-seconds", type=int, default=150,
+                    help="restart each target this often (bounds atheris' RSS growth)")
     ap.add_argument("libfuzzer_args", nargs="*", help="extra libFuzzer flags (after --)")
     args = ap.parse_args(argv)
     targets = [t for t in args.targets.split(",") if t]
@@ -198,7 +235,8 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     for t in targets:
         res = run_target(t, per, smoke=args.smoke, rss_limit_mb=args.rss_limit_mb,
-                         timeout=args.timeout, max_len=args.max_len, extra=args.libfuzzer_args)
+                         timeout=args.timeout, max_len=args.max_len, extra=args.libfuzzer_args,
+                         slice_seconds=0 if args.smoke else args.slice_seconds)
         results.append(res)
         print(_fmt(res), flush=True)
         failed |= bool(res["findings"])
