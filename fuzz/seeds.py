@@ -72,7 +72,8 @@ def raw_c3d(records: bytes = b"", *, fmt: str = "intel", proc: int | None = None
                      else proc]) + records + b"\0\0"
     nblocks = max(1, -(-len(section) // BLOCK))
     section = section.ljust(nblocks * BLOCK, b"\0")
-    section = section[:2] + bytes([nblocks if block_count is None else block_count]) + section[3:]
+    section = section[:2] + bytes([min(255, nblocks) if block_count is None else block_count]) + \
+        section[3:]
     ds = pb + nblocks if data_start is None else data_start
     h = bytearray(BLOCK)
     h[0], h[1] = pb & 0xFF, 0x50

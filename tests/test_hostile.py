@@ -214,3 +214,32 @@ def test_bit_flips(base: str, positions: list[int]) -> None:
     for p in positions:
         b[(p >> 3) % len(b)] ^= 1 << (p & 7)
     run("bit flips", bytes(b))
+
+
+# --------------------------------------------------------------------------- linear time
+def _section(kind: str, nbytes: int) -> bytes:
+    if kind == "groups":            # minimal group records, all with the same id
+        rec = seeds.group("A", 1)
+    elif kind == "duplicate-params":
+        rec = seeds.param("P", 1, 2, (), seeds.i16(7))
+    elif kind == "orphans":         # parameters of 127 undefined groups
+        rec = b"".join(seeds.param("Q", g, 1, (), b"\x01") for g in range(1, 128))
+    else:                           # 255 one-character labels per record
+        rec = seeds.param("LABELS", 1, -1, (1, 255), b"x" * 255)
+    return (seeds.group("POINT", 1) + rec * max(1, nbytes // len(rec)))[:nbytes]
+
+
+@pytest.mark.parametrize("kind", ["groups", "duplicate-params", "orphans", "labels"])
+def test_time_is_linear_in_the_parameter_section(kind: str) -> None:
+    """Worst-case sections (up to 127 KB of minimal records): 8x the bytes, at most ~8x the time."""
+    def best(nbytes: int) -> float:
+        data = seeds.raw_c3d(_section(kind, nbytes), points=0, last=0)
+        times = []
+        for _ in range(2):
+            t0 = time.perf_counter()
+            run("linear time", data)
+            times.append(time.perf_counter() - t0)
+        return min(times)
+    small, large = best(16 * 1024), best(127 * 1024)
+    assert large < 5.0, f"{kind}: {large:.2f} s for 127 KB"
+    assert large < 24 * max(small, 0.005), f"{kind}: {small:.3f} s -> {large:.3f} s for 8x the bytes"
