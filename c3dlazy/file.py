@@ -7,7 +7,7 @@ an array is sliced or a chunk is streamed.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from types import MappingProxyType
 from typing import Any, Iterator, Mapping
 
@@ -441,6 +441,9 @@ class C3DFile:
         stream = isinstance(self._source, StreamSource)
         if stream:
             self.calibration  # noqa: B018 - computed from buffered frames before they go
+        if stream and lay.open_ended:
+            yield from self._iter_open_ended(frames)
+            return
         for lo in range(0, F, frames):
             hi = min(F, lo + frames)
             if stream:
@@ -464,6 +467,30 @@ class C3DFile:
                 # decoded chunks are copies: the mapped pages behind them can go
                 self._source.release(lay.frame_offset(lo), (hi - lo) * lay.frame_bytes)
             yield chunk
+
+    def _iter_open_ended(self, frames: int) -> Iterator[Chunk]:
+        """A stream that states no frame count: frames until the stream ends."""
+        lay = self.layout
+        fb = lay.frame_bytes
+        lo = 0
+        while True:
+            data = self._source.read_forward(lay.frame_offset(lo), frames * fb)
+            got = len(data) // fb
+            if got:
+                yield self._chunk(lo, self._reader.records_from_bytes(data, got))
+            lo += got
+            if got < frames:
+                break
+        if len(data) % fb:
+            self._sink.report("TRAILING_BYTES", "end of stream",
+                              f"{len(data) % fb} bytes after the last whole frame",
+                              raw=len(data) % fb, chosen="ignored", severity=Severity.INFO)
+        self._sink.report("FRAMES_FROM_STREAM", "frame count",
+                          f"no frame count stated (POINT:FRAMES saturated); the stream held {lo} "
+                          "frames", raw=None, chosen=lo, severity=Severity.INFO)
+        self.layout = replace(lay, frame_count=lo, open_ended=False)
+        self._interp.update(frame_count=lo, frame_count_source="end of stream")
+        self._cache.clear()
 
     def _per_item(self, key: str, count: int) -> list[str]:
         """A merged per-point/per-channel text list, padded with "" (reported) or cut to count."""

@@ -42,6 +42,9 @@ class FrameLayout:
     analog_rate: float
     analog_signed: bool             # False when ANALOG:FORMAT = UNSIGNED (integer samples)
     file_size: int | None
+    #: a stream whose frame count nothing states (POINT:FRAMES = -1 saturated, no other
+    #: source, size unknown): ``iter_chunks`` reads frames until the stream ends
+    open_ended: bool = False
 
     @property
     def word_bytes(self) -> int:
@@ -528,7 +531,11 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
             frame_source = order[0]
             F = cands[frame_source]
         elif finfo.get("frames_saturated"):
-            F, frame_source = 65535, "saturated POINT:FRAMES"
+            if fb and size is None:
+                F, frame_source = 0, "end of stream (POINT:FRAMES saturated)"
+                interp["open_ended"] = True
+            else:
+                F, frame_source = 65535, "saturated POINT:FRAMES"
         if fb == 0 and F > limits.max_frames_without_data:
             from .errors import LimitExceededError
             sink.report("LIMIT_FRAMES_WITHOUT_DATA", f"frame count ({frame_source})",
@@ -635,5 +642,6 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
         analog_samples_per_frame=S, scale=float(scale), data_start_block=d_block,
         frame_count=F, declared_frame_count=declared, first_frame=first,
         point_rate=float(point_rate), analog_rate=float(analog_rate),
-        analog_signed=analog_signed, file_size=size)
+        analog_signed=analog_signed, file_size=size,
+        open_ended=bool(interp.get("open_ended", False)))
     return layout, interp

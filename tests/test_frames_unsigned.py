@@ -344,3 +344,32 @@ def test_continuation_lists_merge_beyond_255() -> None:
         got = np.asarray(f.analogs)
         np.testing.assert_array_equal(got[:, :255], (10 - 1) * 2.0)
         np.testing.assert_array_equal(got[:, 255:], (10 + 4) * 3.0)
+
+
+def test_saturated_count_on_a_stream_reads_to_the_end() -> None:
+    """POINT:FRAMES = -1, header 1..65535, size unknown (a pipe): frames until the stream ends."""
+    import io
+
+    class Pipe(io.RawIOBase):          # non-seekable, like a socket or an upload body
+        def __init__(self, data: bytes) -> None:
+            self._b = io.BytesIO(data)
+
+        def readable(self) -> bool:
+            return True
+
+        def readinto(self, buf) -> int:
+            return self._b.readinto(buf)
+
+    n = 70000
+    raw = _long_file(n, "minus_one")
+    with c3dlazy.open(Pipe(raw), mode="strict") as f:
+        assert f.layout.open_ended
+        got = 0
+        last = None
+        for ch in f.iter_chunks(frames=8192):
+            assert ch.start == got
+            got = ch.stop
+            last = ch.points[-1, 0].tolist()
+        assert got == n and f.frame_count == n
+        assert last == [n - 1.0, float((n - 1) % 977), -(n - 1.0)]
+        assert "FRAMES_FROM_STREAM" in [d.code for d in f.diagnostics]
