@@ -304,11 +304,26 @@ def _value(prm, p: _Pass) -> None:
 
 
 def _labels(f, p: _Pass) -> None:
-    for name in ("point_labels", "analog_labels"):
+    for name, key in (("point_labels", "POINT:LABELS"), ("analog_labels", "ANALOG:LABELS")):
         labels = p.step(name, lambda name=name: getattr(f, name))
-        if labels is not None:
-            for s in labels:
-                str(s)
+        if labels is None:
+            continue
+        for s in labels:
+            str(s)
+        stored = len(f.parameter_index.strings(key))
+        if stored < len(labels) and "LABELS_SHORT" not in [d.code for d in f.diagnostics]:
+            raise p.broken(name, f"{len(labels) - stored} labels synthesised without a "
+                                 "LABELS_SHORT diagnostic (an unreported recovery)")
+
+
+def _frames_reported(f, p: _Pass) -> None:
+    """A frame count below the declared one is a recovery: it must be reported."""
+    lay = f.layout
+    declared = lay.declared_frame_count
+    if declared is not None and lay.frame_count < declared:
+        if not any(d.severity in (Severity.WARN, Severity.ERROR) for d in f.diagnostics):
+            raise p.broken("frame count", f"{lay.frame_count} frames exposed, {declared} "
+                                          "declared, without a WARN/ERROR diagnostic")
 
 
 _ARRAYS = ("points", "residuals", "camera_masks", "analogs", "raw_analogs")
@@ -392,6 +407,7 @@ def full_read(f, p: _Pass) -> None:
     p.step("header", lambda: _header(f, p))
     p.step("parameters", lambda: _parameters(f, p))
     p.step("labels", lambda: _labels(f, p))
+    _frames_reported(f, p)
     if p.source == "stream":
         # a stream is read once, forward: chunks first, then the (refused) random access
         _chunks(f, p)
