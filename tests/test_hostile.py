@@ -53,6 +53,7 @@ VALUES8 = (0x00, 0xFF, 0x7F, 0x80)
 
 STATS: dict[str, collections.Counter] = collections.defaultdict(collections.Counter)
 INPUTS: collections.Counter = collections.Counter()
+LAZY: dict[str, collections.Counter] = collections.defaultdict(collections.Counter)
 SETTINGS = dict(deadline=None, derandomize=not os.environ.get("C3DLAZY_HYPOTHESIS_RANDOM"),
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
                 database=None)
@@ -63,6 +64,8 @@ def run(kind: str, data: bytes, sources=("bytes",)) -> list[promise.Outcome]:
     outcomes = promise.check(data, sources=sources, time_budget=10.0)
     for o in outcomes:
         STATS[f"{kind}/{o.mode}"][o.label] += 1
+        for code in set(o.step_errors.values()):     # C3DErrors of lazy reads after open()
+            LAZY[o.mode][code] += 1
     return outcomes
 
 
@@ -71,7 +74,8 @@ def _write_stats():
     t0 = time.perf_counter()
     yield
     out = {"inputs": dict(INPUTS), "seconds": round(time.perf_counter() - t0, 1),
-           "outcomes": {k: dict(v.most_common()) for k, v in sorted(STATS.items())}}
+           "outcomes": {k: dict(v.most_common()) for k, v in sorted(STATS.items())},
+           "lazy_errors": {k: dict(v.most_common()) for k, v in sorted(LAZY.items())}}
     try:
         work = REPO / "fuzz" / "work"
         work.mkdir(parents=True, exist_ok=True)
