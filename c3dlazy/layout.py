@@ -14,7 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import Diagnostics, InvalidDataError, InvalidParameterError, Severity, TruncatedError
+from .errors import (Diagnostics, InvalidDataError, InvalidParameterError, LimitExceededError,
+                     Severity, TruncatedError)
 from .header import BLOCK, Header
 from .limits import Limits
 from .numbers import FORMATS, NumberFormat
@@ -372,6 +373,154 @@ def _choose_by_fit(c: _Ctx, code: str, where: str, options: dict[str, tuple], d_
     return best
 
 
+def _header_word_evidence(h: Header, engine: UnsignedEngine) -> None:
+    """Header words are unsigned by definition; >= 0x8000 marks an unsigned file (7.2)."""
+    for word, value in ((2, h.point_count), (3, h.analog_per_frame), (4, h.first_frame),
+                        (5, h.last_frame), (6, h.max_gap), (9, h.data_start),
+                        (10, h.analog_samples_per_frame), (151, h.event_count)):
+        if value >= 0x8000 and engine.override is not False:
+            engine.record(f"header word {word}", value, value - 0x10000, value,
+                          "header words are unsigned 16-bit")
+
+
+def _analog_counts(c: _Ctx, a_par: int | None, point_rate: float,
+                   analog_rate_par: float | None) -> tuple[int, int, dict[str, tuple[int, int]]]:
+    """A and S (C3D-FORMAT.md 5.7, 6.5), plus the options the file size must settle."""
+    sink = c.sink
+    w3, w10 = c.header.analog_per_frame, c.header.analog_samples_per_frame
+    if a_par is None:
+        if w3 == 0:
+            return 0, w10, {}
+        if w10 > 0 and w3 % w10 == 0:
+            sink.report("ANALOG_CONFLICT", "ANALOG:USED", f"ANALOG:USED missing; A = word 3 / "
+                        f"word 10 = {w3 // w10}", raw=None, chosen=w3 // w10)
+            return w3 // w10, w10, {}
+        sink.report("ANALOG_CONFLICT", "header word 3",
+                    f"{w3} analog values per frame but no ANALOG:USED and word 10 = {w10}",
+                    raw=w3, chosen=0, severity=Severity.ERROR, error=InvalidDataError)
+        return 0, w10, {}
+    A = a_par
+    if A == 0:
+        if not w3:
+            return 0, w10, {}
+        # ANALOG:USED = 0 but the header says analog values are stored: the size decides
+        header_opt = (w3 // w10, w10) if w10 and w3 % w10 == 0 else (w3, 1)
+        return 0, w10, {"parameters": (0, w10), "header": header_opt}
+    if w10 > 0 and w3 == A * w10:
+        return A, w10, {}
+    options: dict[str, tuple[int, int]] = {}
+    if w10 > 0:
+        options["word 10"] = (A, w10)
+    if w3 and w3 % A == 0:
+        options["word 3 / A"] = (A, w3 // A)
+    if analog_rate_par and point_rate > 0:
+        ratio = analog_rate_par / point_rate
+        if abs(ratio - round(ratio)) < 1e-3 and round(ratio) > 0:
+            options["ANALOG:RATE / POINT:RATE"] = (A, int(round(ratio)))
+    if not options:
+        options["one sample"] = (A, 1)
+    distinct: dict[str, tuple[int, int]] = {}
+    for k, v in options.items():
+        if v not in distinct.values():
+            distinct[k] = v
+    S = next(iter(distinct.values()))[1]
+    if len(distinct) > 1:
+        return A, S, distinct
+    if w3 != A * S:
+        sink.report("ANALOG_CONFLICT", "header words 3/10",
+                    f"word 3 = {w3}, word 10 = {w10}, ANALOG:USED = {A}; using S = {S}",
+                    raw=(w3, w10), chosen=S)
+    return A, S, {}
+
+
+def _frame_count(c: _Ctx, cands: dict[str, int], order: list[str], finfo: dict[str, Any],
+                 d_block: int, fb: int) -> tuple[int, str | None, int | None]:
+    """C3D-FORMAT.md 6.3: the first stated count, in order, that fits the file.
+
+    Returns ``(frames, source, cap)`` where ``cap`` is the number of whole frames the
+    file holds (``None`` when unknown: a stream, or frames without bytes).
+    """
+    sink, size, limits = c.sink, c.size, c.limits
+    if d_block:
+        start = (d_block - 1) * BLOCK
+        cap = None if not fb or size is None else max(0, size - start) // fb
+    else:
+        cap = 0 if fb else None
+    if fb == 0 or cap is None:
+        F, source = 0, None
+        if order:
+            source = order[0]
+            F = cands[source]
+        elif finfo.get("frames_saturated"):
+            if fb and size is None:
+                F, source = 0, "end of stream (POINT:FRAMES saturated)"
+                c.interp["open_ended"] = True
+            else:
+                F, source = 65535, "saturated POINT:FRAMES"
+        if fb == 0 and F > limits.max_frames_without_data:
+            sink.report("LIMIT_FRAMES_WITHOUT_DATA", f"frame count ({source})",
+                        f"{F} frames declared but a frame holds no bytes; exposing "
+                        f"{limits.max_frames_without_data} (Limits.max_frames_without_data)",
+                        raw=F, chosen=limits.max_frames_without_data, severity=Severity.ERROR,
+                        error=LimitExceededError)
+            F = limits.max_frames_without_data
+        return F, source, cap
+
+    trial = finfo.get("trial")
+    if "trial" in cands and cands["trial"] > cap and trial is not None:
+        # the guide prints the TRIAL multiplier as 65535; some writers copied it (6.1)
+        lo, hi = trial
+        alt = (hi // 65536 * 65535 + hi % 65536) - (lo // 65536 * 65535 + lo % 65536) + 1
+        if alt != cands["trial"] and 0 < alt <= cap:
+            sink.report("TRIAL_MULTIPLIER_65535", "TRIAL:ACTUAL_END_FIELD",
+                        f"TRIAL range gives {cands['trial']} frames with the 65536 "
+                        f"multiplier, which do not fit; the 65535 multiplier gives {alt}, "
+                        "which do", raw=cands["trial"], chosen=alt)
+            cands["trial"] = alt
+    fitting = [k for k in order if cands[k] <= cap]
+    if order and cands[order[0]] > cap:
+        sink.report("FRAMES_EXCEEDS_FILE", f"frame count ({order[0]})",
+                    f"{order[0]} declares {cands[order[0]]} frames but only {cap} fit the file; "
+                    f"candidates {cands}", raw=cands,
+                    chosen=cands[fitting[0]] if fitting else cap,
+                    severity=Severity.WARN if fitting else Severity.INFO)
+    if fitting:
+        return cands[fitting[0]], fitting[0], cap
+    if finfo.get("frames_saturated") and not any(k in cands for k in ("long", "trial", "frames")):
+        sink.report("FRAMES_SATURATED", "POINT:FRAMES",
+                    f"POINT:FRAMES = -1 (saturated) with header last frame 65535; the file "
+                    f"holds {cap} frames", raw=-1, chosen=cap, severity=Severity.INFO)
+        return cap, "file size (POINT:FRAMES saturated)", cap
+    if order:
+        sink.report("TRUNCATED", "data section",
+                    f"the file holds {cap} whole frames; the smallest declared count is "
+                    f"{min(cands.values())}", raw=cands, chosen=cap, severity=Severity.ERROR,
+                    error=TruncatedError, offset=(d_block - 1) * BLOCK + cap * fb)
+        return cap, "file size (truncated)", cap
+    if cap:
+        sink.report("FRAMES_FROM_SIZE", "frame count",
+                    f"no frame count stated; {cap} frames fit the file", raw=None,
+                    chosen=cap, severity=Severity.INFO)
+    return cap, "file size", cap
+
+
+def _analog_signed(index: ParameterIndex, sink: Diagnostics, engine: UnsignedEngine) -> bool:
+    """``ANALOG:FORMAT``: SIGNED (default) or UNSIGNED (C3D-FORMAT.md 5.5, 9.2 #27)."""
+    if engine.override is True:
+        return False
+    fmt_p = index.find("ANALOG:FORMAT")
+    if fmt_p is None or fmt_p.type_code != -1:
+        return True
+    text = "".join(fmt_p.strings).strip().upper()
+    if text == "UNSIGNED":
+        return False
+    if text not in ("SIGNED", ""):
+        sink.report("PARAM_VALUE_INVALID", "ANALOG:FORMAT",
+                    f"ANALOG:FORMAT {text!r} is neither SIGNED nor UNSIGNED; using SIGNED",
+                    raw=text, chosen="SIGNED")
+    return True
+
+
 def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, size: int | None,
                    sink: Diagnostics, limits: Limits, engine: UnsignedEngine,
                    ) -> tuple[FrameLayout, dict[str, Any]]:
@@ -379,22 +528,14 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
     c = _Ctx(header, index, size, sink, engine, limits)
     interp = c.interp
     h = header
-    pb = h.parameter_block
     params_end = index.walk.end if index.walk.records else 0
+    _header_word_evidence(h, engine)
 
-    # header words are unsigned by definition; >= 0x8000 marks an unsigned file (7.2)
-    for word, value in ((2, h.point_count), (3, h.analog_per_frame), (4, h.first_frame),
-                        (5, h.last_frame), (6, h.max_gap), (9, h.data_start),
-                        (10, h.analog_samples_per_frame), (151, h.event_count)):
-        if value >= 0x8000 and engine.override is not False:
-            engine.record(f"header word {word}", value, value - 0x10000, value,
-                          "header words are unsigned 16-bit")
     # -- points ----------------------------------------------------------------
     p_par, _ = _count(index, "POINT:USED", engine, sink)
     P = p_par if p_par is not None else h.point_count
-    points_conflict = p_par is not None and p_par != h.point_count
 
-    # -- storage and scale -------------------------------------------------------
+    # -- storage and scale (5.2, 5.3) --------------------------------------------
     ps = _real(index, "POINT:SCALE", sink)
     hs = h.scale if math.isfinite(h.scale) else None
     scale = ps if ps is not None else hs
@@ -409,82 +550,34 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
                          and (ps > 0) != (hs > 0)) or scale is None or scale == 0
     storage = "float" if (scale is not None and scale < 0) else "int"
 
-    # -- analog --------------------------------------------------------------------
-    a_par, _ = _count(index, "ANALOG:USED", engine, sink)
-    w3, w10 = h.analog_per_frame, h.analog_samples_per_frame
+    # -- rates and analog counts (6.5) --------------------------------------------
     point_rate_par = _real(index, "POINT:RATE", sink)
     point_rate = point_rate_par if point_rate_par and point_rate_par > 0 else h.frame_rate
     if not (math.isfinite(point_rate) and point_rate > 0):
-        if P or w3:
+        if P or h.analog_per_frame:
             sink.report("RATE_INVALID", "POINT:RATE / header words 11-12",
                         f"no usable point rate (parameter {point_rate_par}, header "
                         f"{h.frame_rate}); times are unavailable", raw=h.frame_rate, chosen=0.0)
         point_rate = 0.0
     analog_rate_par = _real(index, "ANALOG:RATE", sink)
-    analog_options: dict[str, tuple[int, int]] = {}
-    if a_par is None:
-        if w3 == 0:
-            A, S = 0, w10
-        elif w10 > 0 and w3 % w10 == 0:
-            A, S = w3 // w10, w10
-            sink.report("ANALOG_CONFLICT", "ANALOG:USED", f"ANALOG:USED missing; A = word 3 / "
-                        f"word 10 = {A}", raw=None, chosen=A)
-        else:
-            A, S = 0, w10
-            sink.report("ANALOG_CONFLICT", "header word 3",
-                        f"{w3} analog values per frame but no ANALOG:USED and word 10 = {w10}",
-                        raw=w3, chosen=0, severity=Severity.ERROR, error=InvalidDataError)
-    else:
-        A = a_par
-        if A == 0:
-            S = w10
-            if w3:
-                analog_options = {"parameters": (0, w10), "header": (w3 // w10 if w10 and w3 % w10 == 0 else w3, w10 if w10 and w3 % w10 == 0 else 1)}
-        elif w10 > 0 and w3 == A * w10:
-            S = w10
-        else:
-            options: dict[str, tuple[int, int]] = {}
-            if w10 > 0:
-                options["word 10"] = (A, w10)
-            if w3 and w3 % A == 0:
-                options["word 3 / A"] = (A, w3 // A)
-            if analog_rate_par and point_rate > 0:
-                ratio = analog_rate_par / point_rate
-                if abs(ratio - round(ratio)) < 1e-3 and round(ratio) > 0:
-                    options["ANALOG:RATE / POINT:RATE"] = (A, int(round(ratio)))
-            if not options:
-                options["one sample"] = (A, 1)
-            dedup: dict[str, tuple[int, int]] = {}
-            for k, v in options.items():
-                if v not in dedup.values():
-                    dedup[k] = v
-            if len(dedup) == 1:
-                S = next(iter(dedup.values()))[1]
-                if w3 != A * S:
-                    sink.report("ANALOG_CONFLICT", "header words 3/10",
-                                f"word 3 = {w3}, word 10 = {w10}, ANALOG:USED = {A}; using S = {S}",
-                                raw=(w3, w10), chosen=S)
-            else:
-                analog_options = dedup
-                S = next(iter(dedup.values()))[1]
-
+    a_par, _ = _count(index, "ANALOG:USED", engine, sink)
+    A, S, analog_options = _analog_counts(c, a_par, point_rate, analog_rate_par)
     for name, value, cap in (("points", P, limits.max_points),
                              ("analog channels", A, limits.max_analog_channels),
                              ("analog samples per frame", S, limits.max_analog_samples_per_frame)):
         if value > cap:
-            from .errors import LimitExceededError
             raise LimitExceededError(f"{value} {name} exceed the limit of {cap}",
                                      code="LIMIT_COUNTS", where=name)
 
-    # -- frames and data start (first pass with the preliminary layout) ------------
+    # -- data start with the preliminary layout (1.4) --------------------------------
     cands, order, finfo = _frame_candidates(c)
     declared = cands[order[0]] if order else None
     w = 2 if storage == "int" else 4
-    fb = (4 * P + A * S) * w
-    d_block, d_source, d_info = _data_start(c, pb, params_end, fb, declared)
+    d_block, d_source, d_info = _data_start(c, h.parameter_block, params_end,
+                                            (4 * P + A * S) * w, declared)
 
-    # -- conflicts the file size must settle ---------------------------------------
-    if points_conflict:
+    # -- conflicts the file size must settle (5.2, 5.7) -------------------------------
+    if p_par is not None and p_par != h.point_count:
         best = _choose_by_fit(c, "POINTS_CONFLICT", "header word 2 / POINT:USED",
                               {"POINT:USED": (p_par, A * S, w), "header": (h.point_count, A * S, w)},
                               d_block, declared,
@@ -495,94 +588,28 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
         opts = {k: (P, a * s, w) for k, (a, s) in analog_options.items()}
         best = _choose_by_fit(c, "ANALOG_CONFLICT", "ANALOG:USED / header words 3, 10", opts,
                               d_block, declared,
-                              f"ANALOG:USED = {A}, word 3 = {w3}, word 10 = {w10} disagree")
+                              f"ANALOG:USED = {A}, word 3 = {h.analog_per_frame}, word 10 = "
+                              f"{h.analog_samples_per_frame} disagree")
         A, S = analog_options[best]
         interp["analog_source"] = best
     if storage_ambiguous and (P or A * S):
         opts = {"int": (P, A * S, 2), "float": (P, A * S, 4)}
-        best = _choose_by_fit(c, "FORMAT_AMBIGUOUS", "header words 7-8 / POINT:SCALE", opts,
-                              d_block, declared,
-                              f"scale header {hs} / POINT:SCALE {ps} does not give the storage")
-        storage = best
+        storage = _choose_by_fit(c, "FORMAT_AMBIGUOUS", "header words 7-8 / POINT:SCALE", opts,
+                                 d_block, declared,
+                                 f"scale header {hs} / POINT:SCALE {ps} does not give the storage")
         if scale is None or scale == 0 or (scale < 0) != (storage == "float"):
             scale = -1.0 if storage == "float" else 1.0
         interp["storage_source"] = "file size"
     else:
         interp["storage_source"] = scale_source
-    w = 2 if storage == "int" else 4
-    fb = (4 * P + A * S) * w
-    if storage == "int" and P and (scale is None or scale == 0):
-        scale = 1.0
+    if storage == "int" and P and not scale:
+        scale = 1.0          # integer points need a scale; the ambiguity was reported above
     if scale is None:
         scale = -1.0
+    fb = (4 * P + A * S) * (2 if storage == "int" else 4)
 
-    # -- frame count (C3D-FORMAT.md 6.3) ---------------------------------------------
-    if d_block:
-        start = (d_block - 1) * BLOCK
-        cap = (size - start) // fb if (fb and size is not None and size >= start) else None
-        if fb and size is not None and size < start:
-            cap = 0
-    else:
-        cap = 0 if fb else None
-    frame_source = None
-    F = 0
-    if fb == 0 or cap is None:
-        if order:
-            frame_source = order[0]
-            F = cands[frame_source]
-        elif finfo.get("frames_saturated"):
-            if fb and size is None:
-                F, frame_source = 0, "end of stream (POINT:FRAMES saturated)"
-                interp["open_ended"] = True
-            else:
-                F, frame_source = 65535, "saturated POINT:FRAMES"
-        if fb == 0 and F > limits.max_frames_without_data:
-            from .errors import LimitExceededError
-            sink.report("LIMIT_FRAMES_WITHOUT_DATA", f"frame count ({frame_source})",
-                        f"{F} frames declared but a frame holds no bytes; exposing "
-                        f"{limits.max_frames_without_data} (Limits.max_frames_without_data)",
-                        raw=F, chosen=limits.max_frames_without_data, severity=Severity.ERROR,
-                        error=LimitExceededError)
-            F = limits.max_frames_without_data
-    else:
-        trial = finfo.get("trial")
-        if "trial" in cands and cands["trial"] > cap and trial is not None:
-            # the guide prints the TRIAL multiplier as 65535; some writers copied it (6.1)
-            lo, hi = trial
-            alt = (hi // 65536 * 65535 + hi % 65536) - (lo // 65536 * 65535 + lo % 65536) + 1
-            if alt != cands["trial"] and 0 < alt <= cap:
-                sink.report("TRIAL_MULTIPLIER_65535", "TRIAL:ACTUAL_END_FIELD",
-                            f"TRIAL range gives {cands['trial']} frames with the 65536 "
-                            f"multiplier, which do not fit; the 65535 multiplier gives {alt}, "
-                            "which do", raw=cands["trial"], chosen=alt)
-                cands["trial"] = alt
-        fitting = [k for k in order if cands[k] <= cap]
-        if order and cands[order[0]] > cap:
-            sink.report("FRAMES_EXCEEDS_FILE", f"frame count ({order[0]})",
-                        f"{order[0]} declares {cands[order[0]]} frames but only {cap} fit the file; "
-                        f"candidates {cands}", raw=cands, chosen=cands[fitting[0]] if fitting else cap,
-                        severity=Severity.WARN if fitting else Severity.INFO)
-        if fitting:
-            frame_source = fitting[0]
-            F = cands[frame_source]
-        elif finfo.get("frames_saturated") and not fitting and not any(
-                k in cands for k in ("long", "trial", "frames")):
-            F, frame_source = cap, "file size (POINT:FRAMES saturated)"
-            sink.report("FRAMES_SATURATED", "POINT:FRAMES",
-                        f"POINT:FRAMES = -1 (saturated) with header last frame 65535; the file "
-                        f"holds {cap} frames", raw=-1, chosen=cap, severity=Severity.INFO)
-        elif order:
-            sink.report("TRUNCATED", "data section",
-                        f"the file holds {cap} whole frames; the smallest declared count is "
-                        f"{min(cands.values())}", raw=cands, chosen=cap, severity=Severity.ERROR,
-                        error=TruncatedError, offset=(d_block - 1) * BLOCK + cap * fb)
-            F, frame_source = cap, "file size (truncated)"
-        else:
-            F, frame_source = cap, "file size"
-            if cap:
-                sink.report("FRAMES_FROM_SIZE", "frame count",
-                            f"no frame count stated; {cap} frames fit the file", raw=None,
-                            chosen=cap, severity=Severity.INFO)
+    # -- frame count (6.3) -----------------------------------------------------------
+    F, frame_source, cap = _frame_count(c, cands, order, finfo, d_block, fb)
     if len(set(cands.values())) > 1:
         sink.report("FRAMES_CONFLICT", "frame count", f"frame counts disagree: {cands}; using "
                     f"{F} ({frame_source})", raw=cands, chosen=F, severity=Severity.INFO)
@@ -592,11 +619,8 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
             sink.report("TRAILING_BYTES", "end of file",
                         f"{size - end} bytes after the last frame", raw=size - end,
                         chosen="ignored", severity=Severity.INFO, offset=end)
+    first = finfo["trial"][0] if "trial" in finfo else h.first_frame
 
-    first = h.first_frame
-    if "trial" in finfo:
-        first = finfo["trial"][0]
-    # -- rates ---------------------------------------------------------------------
     analog_rate = 0.0
     if analog_rate_par and analog_rate_par > 0:
         analog_rate = analog_rate_par
@@ -607,20 +631,7 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
                         raw=analog_rate_par, chosen=analog_rate_par, severity=Severity.INFO)
     elif A:
         analog_rate = point_rate * S
-
-    # -- analog format ---------------------------------------------------------------
-    analog_signed = True
-    fmt_p = index.find("ANALOG:FORMAT")
-    if fmt_p is not None and fmt_p.type_code == -1:
-        text = "".join(fmt_p.strings).strip().upper()
-        if text == "UNSIGNED":
-            analog_signed = False
-        elif text not in ("SIGNED", ""):
-            sink.report("PARAM_VALUE_INVALID", "ANALOG:FORMAT",
-                        f"ANALOG:FORMAT {text!r} is neither SIGNED nor UNSIGNED; using SIGNED",
-                        raw=text, chosen="SIGNED")
-    if engine.override is True:
-        analog_signed = False
+    analog_signed = _analog_signed(index, sink, engine)
 
     interp.update({
         "processor": fmt.name,
