@@ -24,6 +24,10 @@ from .unsigned import UnsignedEngine
 
 __all__ = ["FrameLayout", "resolve_layout"]
 
+#: numpy describes one frame record with a dtype whose size must fit a C int; no real
+#: frame comes near it (65535 points and 65535 x 65535 analog values would be 17 GB)
+_MAX_FRAME_BYTES = 2 ** 31 - 1
+
 
 @dataclass(frozen=True)
 class FrameLayout:
@@ -607,6 +611,10 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
     if scale is None:
         scale = -1.0
     fb = (4 * P + A * S) * (2 if storage == "int" else 4)
+    if fb > _MAX_FRAME_BYTES:
+        raise LimitExceededError(f"a frame of {fb} bytes ({P} points, {A} x {S} analog values) "
+                                 f"exceeds {_MAX_FRAME_BYTES} bytes", code="LIMIT_FRAME_BYTES",
+                                 where="frame layout")
 
     # -- frame count (6.3) -----------------------------------------------------------
     F, frame_source, cap = _frame_count(c, cands, order, finfo, d_block, fb)
