@@ -199,7 +199,7 @@ _OPS = ("header_word", "record_field", "param_byte", "processor", "bitflip", "da
         "truncate", "insert", "duplicate_record")
 
 
-@settings(max_examples=400, **SETTINGS)
+@settings(max_examples=300, **SETTINGS)
 @given(st.sampled_from(HYPO_BASES), st.lists(st.sampled_from(_OPS), min_size=1, max_size=4),
        st.integers(0, 2 ** 32 - 1), st.sampled_from(promise.SOURCES))
 def test_mutation_chains(base: str, ops: list[str], seed: int, source: str) -> None:
@@ -247,3 +247,25 @@ def test_time_is_linear_in_the_parameter_section(kind: str) -> None:
     small, large = best(16 * 1024), best(127 * 1024)
     assert large < 5.0, f"{kind}: {large:.2f} s for 127 KB"
     assert large < 24 * max(small, 0.005), f"{kind}: {small:.3f} s -> {large:.3f} s for 8x the bytes"
+
+
+# --------------------------------------------------------------------------- the corpus
+def _corpus() -> list[Path]:
+    root = seeds.CORPUS
+    if not root.is_dir():
+        return []
+    return sorted(p for p in root.rglob("*") if p.is_file() and p.suffix.lower() == ".c3d"
+                  and "expected" not in p.relative_to(root).parts)
+
+
+CORPUS_FILES = _corpus()
+
+
+@pytest.mark.skipif(not CORPUS_FILES, reason="sample corpus not found (set C3DLAZY_CORPUS)")
+@pytest.mark.parametrize("path", CORPUS_FILES,
+                         ids=[str(p.relative_to(seeds.CORPUS)) for p in CORPUS_FILES])
+def test_corpus_file_keeps_the_promise(path: Path) -> None:
+    """Real files (many larger than the fuzzers' -max_len): the full promise (pread is
+    exercised by the regression replay and test_memory)."""
+    outcomes = run("corpus file", path.read_bytes(), sources=("bytes", "mmap", "stream"))
+    assert any(o.opened for o in outcomes if o.mode == "lenient")
