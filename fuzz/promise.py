@@ -188,7 +188,8 @@ class _Pass:
         elif self.source == "pread":
             src, kw = path, {"backend": "pread"}
         elif self.source == "stream":
-            src = NonSeekable(self.data, piece=0)
+            # pipes and sockets return short reads: some inputs are served in small pieces
+            src = NonSeekable(self.data, piece=(0, 0, 13, 511, 4096)[self.size % 5])
         else:
             raise ValueError(self.source)
         try:
