@@ -73,16 +73,20 @@ class PointDecoder:
         """
         want_xyz, want_res, want_cam = want
         n, p = raw_points.shape[:2]
-        xyz = np.empty((n, p, 3), np.float32)
+        step = max(1, self.BLOCK_BYTES // max(1, 16 * p))
+        # validity needs the coordinates even when only residuals or cameras are asked
+        # for: then they go to a block-sized scratch buffer, not a full-size output
+        xyz = np.empty((n, p, 3), np.float32) if want_xyz else None
+        scratch = None if want_xyz else np.empty((min(n, step), p, 3), np.float32)
         res = np.empty((n, p), np.float32) if want_res else None
         cam = np.empty((n, p), np.uint8) if want_cam else None
-        step = max(1, self.BLOCK_BYTES // max(1, 16 * p))
         for lo in range(0, n, step):
             hi = min(n, lo + step)
-            self._decode_block(raw_points[lo:hi], xyz[lo:hi],
+            self._decode_block(raw_points[lo:hi],
+                               xyz[lo:hi] if xyz is not None else scratch[:hi - lo],
                                None if res is None else res[lo:hi],
                                None if cam is None else cam[lo:hi])
-        return (xyz if want_xyz else None), res, cam
+        return xyz, res, cam
 
     def _decode_block(self, raw: np.ndarray, xyz: np.ndarray, res: np.ndarray | None,
                       cam: np.ndarray | None) -> None:
