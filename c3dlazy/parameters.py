@@ -777,7 +777,8 @@ class ParameterIndex:
                 self.sink.report("PARAM_TYPE_UNEXPECTED", p.key, f"{p.key} is char, not numeric",
                                  raw="char", chosen="ignored")
                 continue
-            parts.append(p.flat().astype(np.float64))
+            with guard(f"reading {p.key}"):     # signalling-NaN patterns: no FP trap
+                parts.append(p.flat().astype(np.float64))
         return np.concatenate(parts) if parts else np.zeros(0)
 
     @property
