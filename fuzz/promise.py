@@ -192,6 +192,8 @@ class _Pass:
             src = NonSeekable(self.data, piece=(0, 0, 13, 511, 4096)[self.size % 5])
         else:
             raise ValueError(self.source)
+        # the unsigned override (C3D-FORMAT.md 7) varies with the input: None, True, False
+        kw["unsigned"] = (None, None, None, None, True, False, None)[self.size % 7]
         try:
             return c3dlazy.open(src, mode=self.mode, limits=self.limits, **kw)
         except C3DError as exc:
