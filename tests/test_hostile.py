@@ -28,6 +28,7 @@ import time
 import warnings
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -269,3 +270,44 @@ def test_corpus_file_keeps_the_promise(path: Path) -> None:
     exercised by the regression replay and test_memory)."""
     outcomes = run("corpus file", path.read_bytes(), sources=("bytes", "mmap", "stream"))
     assert any(o.opened for o in outcomes if o.mode == "lenient")
+
+
+# --------------------------------------------------------------------------- the safety net
+def _boom(exc):
+    def f(*args, **kwargs):
+        raise exc
+    return f
+
+
+@pytest.mark.parametrize("exc, code", [(ValueError("x"), "INTERNAL"), (IndexError("x"), "INTERNAL"),
+                                       (AttributeError("x"), "INTERNAL"),
+                                       (MemoryError(), "LIMIT_RESOURCES")])
+def test_safety_net_covers_every_lazy_read(monkeypatch, exc, code) -> None:
+    """A stray exception in any lazy decode path surfaces as C3DError (a bug report, not a crash)."""
+    import c3dlazy
+    data = BASES["gen-intel-int-both"]
+    reads = {   # name: (function to break, read on a file opened *before* breaking it)
+        "points": ("c3dlazy.file.decode_points", lambda f: np.asarray(f.points)),
+        "residuals": ("c3dlazy.file.decode_points", lambda f: f.residuals[1:3]),
+        "iter_chunks": ("c3dlazy.file.decode_points", lambda f: list(f.iter_chunks(frames=2))),
+        "analogs": ("c3dlazy.file.decode_analogs", lambda f: np.asarray(f.analogs)),
+        "raw_analogs": ("c3dlazy.file.decode_raw_analogs", lambda f: np.asarray(f.raw_analogs)),
+        "calibration": ("c3dlazy.file.analog_calibration", lambda f: f.calibration),
+        "value": ("c3dlazy.parameters.Parameter._decode",
+                  lambda f: f.parameters["POINT:LABELS"].value),
+        "description": ("c3dlazy.parameters._decode_text",
+                        lambda f: f.parameters["POINT:LABELS"].description),
+        "labels": ("c3dlazy.file.C3DFile._labels", lambda f: f.point_labels),
+    }
+    for name, (target, read) in reads.items():
+        f = c3dlazy.open(data)
+        with monkeypatch.context() as m:
+            m.setattr(target, _boom(exc))
+            with pytest.raises(c3dlazy.C3DError) as info:
+                read(f)
+            assert info.value.code == code, (name, info.value)
+    with monkeypatch.context() as m:   # and open() itself
+        m.setattr("c3dlazy.file.resolve_layout", _boom(exc))
+        with pytest.raises(c3dlazy.C3DError) as info:
+            c3dlazy.open(data)
+        assert info.value.code == code
