@@ -375,7 +375,7 @@ class TimeAxis:
         return float(t) if drop else t
 
     def __array__(self, dtype=None, copy=None) -> np.ndarray:
-        out = self[:]
+        out = np.asarray(self[:])
         return out if dtype is None else out.astype(dtype)
 
     def __repr__(self) -> str:

@@ -163,14 +163,14 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(json.dumps(_jsonable(info), indent=2)) if args.json else _print_info(info)
             else:
                 rows = []
-                for key, p in f.parameters.items():
+                for key, param in f.parameters.items():
                     try:
-                        value = p.value
+                        value = param.value
                     except C3DError as exc:
                         value = f"<{exc.code}>"
-                    rows.append({"key": key, "type": p.type, "dims": list(p.dims),
-                                 "locked": p.locked, "offset": p.offset, "value": value,
-                                 "description": p.description})
+                    rows.append({"key": key, "type": param.type, "dims": list(param.dims),
+                                 "locked": param.locked, "offset": param.offset,
+                                 "value": value, "description": param.description})
                 if args.json:
                     print(json.dumps(_jsonable(rows), indent=2))
                 else:

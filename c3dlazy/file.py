@@ -380,7 +380,7 @@ class C3DFile:
         self._check_open()
         return self._source.read(0, BLOCK, "header")
 
-    def read_raw_frames(self, start: int, stop: int) -> bytes:
+    def read_raw_frames(self, start: int, stop: int) -> bytes | bytearray:
         """The stored bytes of frames ``[start, stop)`` (bounds-checked, undecoded)."""
         self._check_open()
         F = self.frame_count
