@@ -319,6 +319,31 @@ def _labels(f, p: _Pass) -> None:
                                  "LABELS_SHORT diagnostic (an unreported recovery)")
 
 
+def _accessors(f, p: _Pass) -> None:
+    """The other public reads of C3DFile (skipped when this version does not have them)."""
+    for name in ("point_descriptions", "analog_descriptions", "analog_units", "point_units"):
+        if hasattr(type(f), name):
+            v = p.step(name, lambda name=name: getattr(f, name))
+            if isinstance(v, list) and len(v) > max(f.point_count, f.analog_channel_count, 1):
+                raise p.broken(name, f"{len(v)} items for {f.point_count} points / "
+                                     f"{f.analog_channel_count} channels")
+    if hasattr(type(f), "raw_header"):
+        h = p.step("raw_header", lambda: f.raw_header)
+        if h is not None and len(h) != 512:
+            raise p.broken("raw_header", f"{len(h)} bytes")
+    if hasattr(type(f), "unsigned_value"):
+        for key, prm in list(f.parameters.items()):
+            if prm.type_code in (1, 2):
+                p.step(f"unsigned_value({key})", lambda key=key: f.unsigned_value(key))
+    if hasattr(type(f), "read_raw_frames") and p.source != "stream":
+        F, fb = f.frame_count, f.layout.frame_bytes
+        for lo, hi in ((0, min(F, 3)), (max(0, F - 1), F)):
+            raw = p.step(f"read_raw_frames({lo}, {hi})", lambda lo=lo, hi=hi:
+                         f.read_raw_frames(lo, hi))
+            if raw is not None and len(raw) != (hi - lo) * fb:
+                raise p.broken("read_raw_frames", f"{len(raw)} bytes for {hi - lo} frames")
+
+
 def _frames_reported(f, p: _Pass) -> None:
     """A frame count below the declared one is a recovery: it must be reported."""
     lay = f.layout
@@ -421,6 +446,7 @@ def full_read(f, p: _Pass) -> None:
         _arrays(f, p)
         _chunks(f, p)
     p.step("times", lambda: _times(f, p))
+    p.step("accessors", lambda: _accessors(f, p))
     p.step("interpretation", lambda: _interpretation(f, p))
 
 

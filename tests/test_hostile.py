@@ -93,7 +93,8 @@ def test_bases_are_valid() -> None:
     assert len(SWEEP_BASES) >= 6
     for name in SWEEP_BASES:
         for o in run("valid", BASES[name], sources=promise.SOURCES):
-            errors = {k: v for k, v in o.step_errors.items() if v not in ("STREAM_RANDOM_ACCESS", "RATE_INVALID")}
+            by_design = ("STREAM_RANDOM_ACCESS", "STREAM_BACKWARDS", "RATE_INVALID")
+            errors = {k: v for k, v in o.step_errors.items() if v not in by_design}
             assert o.opened and not errors and o.frames, (name, o)
 
 
