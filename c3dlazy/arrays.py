@@ -359,10 +359,10 @@ class TimeAxis:
 
     def __getitem__(self, key: Any) -> np.ndarray | float:
         idx, drop = _frame_index(key, self.shape[0])
-        if self.rate <= 0:
-            raise C3DError(f"{self.name}: the file gives no usable rate", code="RATE_INVALID")
         count = len(range(idx.start, idx.stop, idx.step)) if isinstance(idx, slice) else \
             int(np.asarray(idx).size)
+        if self.rate <= 0 and (count or drop):
+            raise C3DError(f"{self.name}: the file gives no usable rate", code="RATE_INVALID")
         if self._max_bytes is not None and count * 8 > self._max_bytes:
             raise LimitExceededError(
                 f"{count} {self.name} need {count * 8} bytes, over the max_read_bytes limit "

@@ -688,6 +688,15 @@ class ParameterIndex:
             self._reported.add(tag)
             self.sink.report(code, where, message, raw=raw, chosen=chosen, severity=Severity.INFO)
 
+    @staticmethod
+    def _six_char(candidate: str, wanted: str, prefix_only: bool) -> bool:
+        """The 3.10 fallback: same first six characters (and, for the reader's own look-ups,
+        one name a prefix of the other: ``ACTUAL_END_FIELD`` must never stand in for
+        ``ACTUAL_START_FIELD``, while a writer's truncated ``DESCRI`` may)."""
+        if candidate[:6] != wanted[:6]:
+            return False
+        return not prefix_only or candidate.startswith(wanted) or wanted.startswith(candidate)
+
     def group(self, name: str, *, aliases: bool = False) -> Group:
         key = name.upper().rstrip(" ")
         grp = self._groups.get(key)
@@ -700,7 +709,7 @@ class ParameterIndex:
                         self._report_once("NAME_ALIAS", name, f"group {alias} used as {key}",
                                           alias, key)
                         return self._groups[alias]
-            hits = [g for k, g in self._groups.items() if k[:6] == key[:6]]
+            hits = [g for k, g in self._groups.items() if self._six_char(k, key, aliases)]
             if len(hits) == 1:
                 self._report_once("NAME_SIX_CHAR_FALLBACK", name,
                                   f"no group {key}; using {hits[0].name} (same first six "
@@ -709,7 +718,12 @@ class ParameterIndex:
         raise ParameterNotFound(f"no group {name!r}", code="PARAM_NOT_FOUND", where=name)
 
     def get(self, key: str, *, aliases: bool = False) -> Parameter:
-        """Look up ``GROUP:PARAM`` (case-insensitive; lenient: six-character fallback)."""
+        """Look up ``GROUP:PARAM`` (case-insensitive; lenient: six-character fallback).
+
+        ``aliases=True`` is the reader's own look-up (layout, calibration): it also accepts
+        the known misspellings, and its six-character fallback only joins names of which
+        one is a prefix of the other.
+        """
         gname, sep, pname = key.partition(":")
         if not sep:
             raise ParameterNotFound(f"parameter keys are 'GROUP:PARAM', not {key!r}",
@@ -726,7 +740,7 @@ class ParameterIndex:
                         self._report_once("NAME_ALIAS", key, f"{ag}:{alias} used as {ag}:{pkey}",
                                           alias, pkey)
                         return grp.parameters[alias]
-            hits = [q for k, q in grp.parameters.items() if k[:6] == pkey[:6]]
+            hits = [q for k, q in grp.parameters.items() if self._six_char(k, pkey, aliases)]
             if len(hits) == 1:
                 self._report_once("NAME_SIX_CHAR_FALLBACK", key,
                                   f"no parameter {pkey}; using {hits[0].key} (same first six "

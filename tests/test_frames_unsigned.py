@@ -373,3 +373,24 @@ def test_saturated_count_on_a_stream_reads_to_the_end() -> None:
         assert got == n and f.frame_count == n
         assert last == [n - 1.0, float((n - 1) % 977), -(n - 1.0)]
         assert "FRAMES_FROM_STREAM" in [d.code for d in f.diagnostics]
+
+
+def test_trial_start_missing_never_borrows_the_end_field() -> None:
+    # lenient six-character fallback must not read ACTUAL_END_FIELD as ACTUAL_START_FIELD
+    n = 100
+    recs = [group_record("POINT", 1), int_param("USED", 1, 1), real_param("SCALE", 1, -1.0),
+            int_param("FRAMES", 1, n), group_record("TRIAL", 2),
+            param_record("ACTUAL_END_FIELD", 2, 2, (2,), enc_u16(n) + enc_u16(0))]
+    raw = build_c3d(recs, data=_float_frames(n).tobytes(), points=1, last=n)
+    with c3dlazy.open(raw, mode="lenient") as f:
+        assert f.frame_count == n
+        assert "trial" not in f.interpretation["frame_count_candidates"]
+        # a user asking for it still gets the (reported) six-character fallback of 3.10
+        assert f.parameters["TRIAL:ACTUAL_START_FIELD"].name == "ACTUAL_END_FIELD"
+
+
+def test_analog_times_without_channels() -> None:
+    with c3dlazy.open(_long_file(10, "real")) as f:
+        assert f.analog_channel_count == 0
+        assert len(f.analog_times) == f.analogs.shape[0]
+        np.asarray(f.analog_times)           # no error: the axis is at POINT:RATE x S
