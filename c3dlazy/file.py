@@ -361,10 +361,9 @@ class C3DFile:
     @property
     def analog_times(self) -> TimeAxis:
         """Seconds of each analog sample (``n / analog_rate``)."""
-        # with no channels the axis still matches analogs' (F*S, 0) rows, at POINT:RATE x S
-        rate = self.analog_rate if self.analog_channel_count else \
-            self.point_rate * self.analog_samples_per_frame
-        return TimeAxis("analog_times", self.frame_count * self.analog_samples_per_frame, rate,
+        # no channels, no samples: an empty axis (S alone is backed by no bytes at all)
+        n = self.frame_count * self.analog_samples_per_frame if self.analog_channel_count else 0
+        return TimeAxis("analog_times", n, self.analog_rate,
                         max_bytes=self.limits.max_read_bytes)
 
     @property

@@ -392,5 +392,4 @@ def test_trial_start_missing_never_borrows_the_end_field() -> None:
 def test_analog_times_without_channels() -> None:
     with c3dlazy.open(_long_file(10, "real")) as f:
         assert f.analog_channel_count == 0
-        assert len(f.analog_times) == f.analogs.shape[0]
-        np.asarray(f.analog_times)           # no error: the axis is at POINT:RATE x S
+        assert np.asarray(f.analog_times).shape == (0,)     # no channels: no samples, no error
