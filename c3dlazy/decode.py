@@ -28,10 +28,6 @@ class AnalogCalibration:
     factor: np.ndarray
     unsigned: np.ndarray | None = None   # per channel: integer samples read as uint16
 
-    @property
-    def identity(self) -> bool:
-        return bool(np.all(self.offset == 0) and np.all(self.factor == 1))
-
 
 class PointDecoder:
     """Decodes the point block of frame records for one file (holds the report-once state)."""
@@ -47,17 +43,6 @@ class PointDecoder:
             self._reported.add(code)
             self.sink.report(code, "data section", message, raw=raw, chosen=chosen,
                              severity=severity)
-
-    def _reals(self, raw: np.ndarray) -> np.ndarray:
-        """Stored reals -> native float32 (one copy; DEC converted)."""
-        if self.layout.processor == "dec":
-            vals, reserved = vax_to_ieee(np.ascontiguousarray(raw))
-            if reserved:
-                self._once("DEC_RESERVED_OPERAND",
-                           f"{reserved} VAX reserved operands in frame data read as NaN",
-                           reserved, "nan")
-            return vals
-        return raw.astype(np.float32)
 
     #: frames per decode block: sized so one block's temporaries stay in the CPU cache
     BLOCK_BYTES = 1 << 19
