@@ -67,20 +67,6 @@ def _frame_index(key: Any, n: int) -> tuple[slice | np.ndarray | int, bool]:
     return np.where(arr < 0, arr + n, arr), False
 
 
-def _split(key: Any, ndim: int) -> tuple[Any, tuple]:
-    if not isinstance(key, tuple):
-        key = (key,)
-    if any(k is Ellipsis for k in key):
-        i = next(j for j, k in enumerate(key) if k is Ellipsis)
-        fill = ndim - (len(key) - 1)
-        key = key[:i] + (slice(None),) * fill + key[i + 1:]
-    if len(key) > ndim:
-        raise IndexError(f"too many indices: array is {ndim}-dimensional")
-    if not key:
-        return slice(None), ()
-    return key[0], tuple(key[1:])
-
-
 def _is_int(k: Any) -> bool:
     return isinstance(k, (numbers.Integral, np.integer)) and not isinstance(k, (bool, np.bool_))
 

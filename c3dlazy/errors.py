@@ -184,20 +184,11 @@ class Diagnostics:
             raise (error or C3DError)(message, code=code, where=where, offset=offset)
         self.add(Diagnostic(code, severity, where, raw, chosen, message))
 
-    def fatal(self, code: str, where: str, message: str, *, error: type[C3DError] = C3DError,
-              offset: int | None = None, raw: Any = None) -> C3DError:
-        """Record an unrecoverable problem and return the exception to raise (both modes)."""
-        self.add(Diagnostic(code, Severity.ERROR, where, raw, None, message))
-        return error(message, code=code, where=where, offset=offset)
-
     def add(self, record: Diagnostic) -> None:
         if len(self._records) < self.MAX_RECORDS:
             self._records.append(record)
         else:
             self.dropped += 1
-
-    def codes(self) -> list[str]:
-        return [d.code for d in self._records]
 
     def __iter__(self) -> Iterator[Diagnostic]:
         return iter(self._records)

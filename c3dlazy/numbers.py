@@ -160,8 +160,6 @@ class NumberFormat:
         return float(vals[0])
 
     # -- array readers ---------------------------------------------------------
-    def ints(self, buf: bytes | memoryview) -> np.ndarray:
-        return np.frombuffer(buf, dtype=self.int16)
 
     def reals(self, buf: bytes | memoryview | np.ndarray) -> tuple[np.ndarray, int]:
         """Reals as native float32 plus the number of DEC reserved operands (NaN)."""
@@ -171,8 +169,6 @@ class NumberFormat:
         return arr.astype(np.float32), 0
 
     # -- writers ----------------------------------------------------------------
-    def encode_ints(self, values: np.ndarray) -> bytes:
-        return np.asarray(values).astype(self.int16).tobytes()
 
     def encode_reals(self, values: np.ndarray) -> bytes:
         if self.vax:

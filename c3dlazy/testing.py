@@ -227,10 +227,3 @@ def c3d_files(**options: Any) -> st.SearchStrategy[C3DSample]:
     return write_kwargs(**options).map(_build)
 
 
-def expected_value(v: Any) -> Any:
-    """How the reader returns a value written from ``v`` (for comparisons)."""
-    v = v.value if isinstance(v, ParamSpec) else v
-    if isinstance(v, np.ndarray) and v.ndim == 0:
-        return v[()]
-    return v
-

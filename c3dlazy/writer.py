@@ -660,10 +660,6 @@ class Writer:
         self.frames += n
         return self.frames
 
-    def _write_raw_frames(self, data: bytes, n: int) -> None:
-        self._fh.write(data)
-        self.frames += n
-
     def close(self) -> None:
         """Pad, then patch header and parameter section with the final frame count."""
         if self._closed:

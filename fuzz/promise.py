@@ -399,9 +399,8 @@ def _chunks(f, p: _Pass) -> None:
                 raise p.broken("iter_chunks", f"chunk starts at {ch.start}, expected {n}")
             n = ch.stop
             nchunks += 1
-            if p.source != "stream" or True:
-                for a in (ch.points, ch.residuals, ch.camera_masks, ch.analogs):
-                    p.bound("iter_chunks", a.nbytes)
+            for a in (ch.points, ch.residuals, ch.camera_masks, ch.analogs):
+                p.bound("iter_chunks", a.nbytes)
             lim = p.limits or c3dlazy.Limits()
             if nchunks > 4 * (p.size + 1024) + getattr(lim, "max_frames_without_data", 0):
                 raise p.broken("iter_chunks", f"{nchunks} chunks from a {p.size}-byte input "
@@ -541,7 +540,7 @@ def check_params(data: bytes, limits: c3dlazy.Limits | None = None) -> str:
     Returns ``"ok"`` or the C3DError code; raises :class:`PromiseBroken`.
     """
     from c3dlazy.numbers import FORMATS
-    from c3dlazy.parameters import ParameterIndex, walk_records
+    from c3dlazy.parameters import walk_records
 
     data = bytes(data)
     if not data:
