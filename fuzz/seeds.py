@@ -24,6 +24,8 @@ import os
 import struct
 from pathlib import Path
 
+from fuzz.rawc3d import build_c3d, enc_real, enc_u16, group_record, param_record
+
 REPO = Path(__file__).resolve().parent.parent
 WORK = REPO / "fuzz" / "work"
 CORPUS = Path(os.environ.get("C3DLAZY_CORPUS", REPO.parent / "shared" / "corpus"))
@@ -31,36 +33,24 @@ BLOCK = 512
 MAX_SEED = 32 * 1024          # libFuzzer's -max_len is taken from the largest seed
 
 
-# -- a tiny raw builder (independent of c3dlazy) -------------------------------------------
-
-def _o(fmt: str) -> str:
-    return ">" if fmt == "mips" else "<"
-
+# -- raw files from the shared independent builder (fuzz/rawc3d.py) --------------------------
 
 def real(v: float, fmt: str = "intel") -> bytes:
-    if fmt == "mips":
-        return struct.pack(">f", v)
-    ieee = struct.pack("<f", v)
-    if fmt == "intel" or v == 0.0:
-        return ieee if fmt == "intel" else b"\0\0\0\0"
-    return bytes([ieee[2], ieee[3] + 1, ieee[0], ieee[1]])    # DEC, normal values only
+    return enc_real(v, fmt)
 
 
 def i16(v: int, fmt: str = "intel") -> bytes:
-    return struct.pack(_o(fmt) + "H", v & 0xFFFF)
+    """A 16-bit word; negative values as their two's-complement pattern."""
+    return enc_u16(v & 0xFFFF, fmt)
 
 
 def group(name: str, gid: int, desc: bytes = b"", fmt: str = "intel") -> bytes:
-    nb = name.encode()
-    return bytes([len(nb), (-gid) & 0xFF]) + nb + i16(3 + len(desc), fmt) + bytes([len(desc)]) + desc
+    return group_record(name, gid, desc, fmt=fmt)
 
 
 def param(name: str, gid: int, typ: int, dims: tuple[int, ...], data: bytes,
           desc: bytes = b"", fmt: str = "intel", offset: int | None = None) -> bytes:
-    nb = name.encode()
-    body = bytes([typ & 0xFF, len(dims)]) + bytes(dims) + data + bytes([len(desc)]) + desc
-    off = 2 + len(body) if offset is None else offset
-    return bytes([len(nb), gid & 0xFF]) + nb + i16(off, fmt) + body
+    return param_record(name, gid, typ, dims, data, desc, fmt=fmt, offset=offset)
 
 
 def raw_c3d(records: bytes = b"", *, fmt: str = "intel", proc: int | None = None, pb: int = 2,
@@ -68,24 +58,9 @@ def raw_c3d(records: bytes = b"", *, fmt: str = "intel", proc: int | None = None
             scale: float = -1.0, data_start: int | None = None, samples: int = 0,
             rate: float = 50.0, data: bytes = b"", block_count: int | None = None) -> bytes:
     """Header + parameter section (+ data) as bytes; every field may be hostile."""
-    section = bytes([0, 0x50, 0, {"intel": 84, "dec": 85, "mips": 86}[fmt] if proc is None
-                     else proc]) + records + b"\0\0"
-    nblocks = max(1, -(-len(section) // BLOCK))
-    section = section.ljust(nblocks * BLOCK, b"\0")
-    section = section[:2] + bytes([min(255, nblocks) if block_count is None else block_count]) + \
-        section[3:]
-    ds = pb + nblocks if data_start is None else data_start
-    h = bytearray(BLOCK)
-    h[0], h[1] = pb & 0xFF, 0x50
-    for word, v in ((2, points), (3, analog), (4, first), (5, last), (9, ds), (10, samples),
-                    (150, 12345)):
-        h[2 * (word - 1):2 * word] = i16(v, fmt)
-    h[12:16] = real(scale, fmt)
-    h[20:24] = real(rate, fmt)
-    out = bytes(h) + bytes(max(0, pb - 2) * BLOCK) + section
-    if data:
-        out = out.ljust((ds - 1) * BLOCK, b"\0") + data
-    return out
+    return build_c3d(records, fmt=fmt, proc=proc, pb=pb, block_count=block_count, data=data,
+                     data_start=data_start, points=points, analog=analog, first=first,
+                     last=last, scale=scale, samples=samples, rate=rate)
 
 
 def point_params(P: int, frames: int, scale: float, rate: float, fmt: str = "intel",
