@@ -1,0 +1,211 @@
+"""Verdicts and summaries: one machine-readable record per input.
+
+The same records come out of ``c3dlazy validate --json`` / ``info --json``, the
+Dask bags of :mod:`c3dlazy.integrations.dask` and the ingestion service, so a
+pipeline can compare them field by field. An edge module: it uses the public
+reader API only and nothing in the core imports it.
+
+Validation record (``validate``)::
+
+    file           name of the input ("-" for standard input)
+    verdict        "valid" | "warnings" | "invalid"
+    mode           "strict" | "lenient"
+    frames         frames the reader exposes (null when the file was refused at open)
+    frames_read    frames actually decoded
+    points         point count (null when refused at open)
+    analog_channels
+    diagnostics    [{code, severity, where, message}]
+    error          {code, message} or null
+    seconds        wall time of open + full decode
+
+Verdicts: ``valid`` = no diagnostic of severity warn or error; ``warnings`` =
+read, but something was recovered or is inconsistent; ``invalid`` = refused (a
+:class:`C3DError` in the chosen mode, an unreadable input, a worker out of time
+or memory). Exit status: 0 all valid, 1 worst is warnings, 2 any invalid.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import numpy as np
+
+from .errors import C3DError, Diagnostic, Severity
+from .file import C3DFile
+from .file import open as c3d_open
+from .limits import Limits
+from .source import SourceLike
+
+__all__ = ["VALID", "WARNINGS", "INVALID", "EXIT_STATUS", "verdict_of", "diagnostic_record",
+           "error_record", "validation_record", "validate", "info_record", "summarise",
+           "exit_status", "jsonable"]
+
+VALID, WARNINGS, INVALID = "valid", "warnings", "invalid"
+#: exit status of a batch whose worst verdict is the key
+EXIT_STATUS = {VALID: 0, WARNINGS: 1, INVALID: 2}
+_RANK = {VALID: 0, WARNINGS: 1, INVALID: 2}
+
+
+def jsonable(v: Any) -> Any:
+    """``v`` as plain JSON values: arrays to (Fortran-order) lists, non-finite floats to strings."""
+    if isinstance(v, np.ndarray):
+        return [jsonable(x) for x in v.ravel(order="F").tolist()]
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return str(v)
+    if isinstance(v, (bytes, bytearray)):
+        return bytes(v).hex()
+    if isinstance(v, (list, tuple)):
+        return [jsonable(x) for x in v]
+    if isinstance(v, dict):
+        return {str(k): jsonable(x) for k, x in v.items()}
+    return v
+
+
+def diagnostic_record(d: Diagnostic) -> dict[str, Any]:
+    return {"code": d.code, "severity": d.severity.value, "where": d.where,
+            "message": d.message}
+
+
+def error_record(code: str, message: str) -> dict[str, str]:
+    return {"code": code, "message": message}
+
+
+def verdict_of(diagnostics: Iterable[Diagnostic | dict[str, Any]],
+               error: dict[str, Any] | None) -> str:
+    """``invalid`` with an error, ``warnings`` with a warn/error diagnostic, else ``valid``."""
+    if error is not None:
+        return INVALID
+    for d in diagnostics:
+        sev = d["severity"] if isinstance(d, dict) else d.severity.value
+        if sev in (Severity.WARN.value, Severity.ERROR.value):
+            return WARNINGS
+    return VALID
+
+
+def exit_status(verdicts: Iterable[str]) -> int:
+    """0 when every verdict is ``valid``, 1 when the worst is ``warnings``, 2 for ``invalid``."""
+    worst = max((_RANK[v] for v in verdicts), default=0)
+    return worst
+
+
+def validation_record(file: str, mode: str, reader: Any | None, frames_read: int,
+                      error: dict[str, Any] | None, seconds: float) -> dict[str, Any]:
+    """The validation record of one input; ``reader`` is a :class:`C3DFile` (or anything
+    answering ``frame_count``, ``point_count``, ``analog_channel_count``, ``diagnostics``),
+    or ``None`` when the input was refused before the layout was known."""
+    diags = [diagnostic_record(d) for d in reader.diagnostics] if reader is not None else []
+    return {
+        "file": file,
+        "verdict": verdict_of(diags, error),
+        "mode": mode,
+        "frames": reader.frame_count if reader is not None else None,
+        "frames_read": int(frames_read),
+        "points": reader.point_count if reader is not None else None,
+        "analog_channels": reader.analog_channel_count if reader is not None else None,
+        "diagnostics": diags,
+        "error": error,
+        "seconds": round(float(seconds), 6),
+    }
+
+
+def validate(source: SourceLike, *, mode: str = "lenient", name: str | None = None,
+             chunk_frames: int = 4096, limits: Limits | None = None,
+             backend: str | None = None,
+             progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+    """Open ``source`` and decode every frame; return its validation record.
+
+    Never raises for file content: a :class:`C3DError` becomes ``verdict="invalid"``
+    with its code, an unreadable path ``OPEN_FAILED`` / ``NOT_FOUND``.
+    ``progress(frames_done, frames_total)`` is called after every chunk.
+    """
+    label = _label(source, name)
+    start = time.perf_counter()
+    f: C3DFile | None = None
+    frames_read = 0
+    error: dict[str, Any] | None = None
+    try:
+        f = c3d_open(source, mode=mode, limits=limits, backend=backend)
+        try:
+            for chunk in f.iter_chunks(frames=chunk_frames):
+                frames_read = chunk.stop
+                if progress is not None:
+                    progress(frames_read, f.frame_count)
+        finally:
+            f.close()
+    except C3DError as exc:
+        error = error_record(exc.code, str(exc))
+    except FileNotFoundError as exc:
+        error = error_record("NOT_FOUND", f"{label}: {exc.strerror or exc}")
+    except IsADirectoryError as exc:
+        error = error_record("IS_A_DIRECTORY", f"{label}: {exc.strerror or exc}")
+    except PermissionError as exc:
+        error = error_record("PERMISSION_DENIED", f"{label}: {exc.strerror or exc}")
+    except OSError as exc:
+        error = error_record("OPEN_FAILED", f"{label}: {exc.strerror or exc}")
+    return validation_record(label, mode, f, frames_read, error, time.perf_counter() - start)
+
+
+def _label(source: Any, name: str | None) -> str:
+    if name is not None:
+        return name
+    if isinstance(source, (bytes, bytearray, memoryview)):
+        return "<bytes>"
+    return str(getattr(source, "name", source))
+
+
+def info_record(f: Any) -> dict[str, Any]:
+    """The ``c3dlazy info --json`` record of an open file (metadata only, no frame data)."""
+    h = f.header
+    return {
+        "file": f.name,
+        "processor": f.processor,
+        "storage": f.storage,
+        "frames": f.frame_count,
+        "first_frame": f.first_frame,
+        "points": f.point_count,
+        "point_rate": f.point_rate,
+        "analog_channels": f.analog_channel_count,
+        "analog_samples_per_frame": f.analog_samples_per_frame,
+        "analog_rate": f.analog_rate,
+        "duration_s": (f.frame_count / f.point_rate) if f.point_rate else None,
+        "groups": len(f.groups),
+        "parameters": len(f.parameters),
+        "header_events": [list(e) for e in h.events],
+        "point_labels": f.point_labels,
+        "analog_labels": f.analog_labels,
+        "interpretation": jsonable(dict(f.interpretation)),
+        "diagnostics": [d.as_dict() for d in f.diagnostics],
+    }
+
+
+def summarise(source: SourceLike, *, mode: str = "lenient", name: str | None = None,
+              chunk_frames: int = 4096, limits: Limits | None = None) -> dict[str, Any]:
+    """``info_record`` plus ``valid_samples`` (per point, in order: label and the number of
+    frames where it is valid),
+    ``frames_read`` and the validation ``verdict``/``error``; decodes every frame once."""
+    label = _label(source, name)
+    try:
+        with c3d_open(source, mode=mode, limits=limits) as f:
+            counts = np.zeros(f.point_count, dtype=np.int64)
+            frames_read = 0
+            for chunk in f.iter_chunks(frames=chunk_frames):
+                counts += (~np.isnan(chunk.points[..., 0])).sum(axis=0)
+                frames_read = chunk.stop
+            rec = info_record(f)
+            rec["file"] = label
+            rec["frames_read"] = frames_read
+            rec["valid_samples"] = [{"label": lab, "valid": int(n)}
+                                    for lab, n in zip(f.point_labels, counts, strict=True)]
+            rec["verdict"] = verdict_of(f.diagnostics, None)
+            rec["error"] = None
+            return rec
+    except C3DError as exc:
+        return {"file": label, "verdict": INVALID, "error": error_record(exc.code, str(exc))}
+    except OSError as exc:
+        return {"file": label, "verdict": INVALID,
+                "error": error_record("OPEN_FAILED", f"{label}: {exc.strerror or exc}")}
