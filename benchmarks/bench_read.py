@@ -10,10 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from compare import baseline, make_file
 
 import c3dlazy
-
-from compare import baseline, make_file
 
 pytest.importorskip("pytest_benchmark")
 

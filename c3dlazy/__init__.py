@@ -5,9 +5,17 @@
 ...     xyz = f.points[100:200]                   # reads only those frames
 """
 
-from .errors import (C3DError, Diagnostic, InvalidDataError, InvalidHeaderError,
-                     InvalidParameterError, LimitExceededError, NotC3DError, Severity,
-                     TruncatedError)
+from .errors import (
+                     C3DError,
+                     Diagnostic,
+                     InvalidDataError,
+                     InvalidHeaderError,
+                     InvalidParameterError,
+                     LimitExceededError,
+                     NotC3DError,
+                     Severity,
+                     TruncatedError,
+)
 from .file import C3DFile, open
 from .header import Header, HeaderEvent
 from .layout import FrameLayout
@@ -18,8 +26,27 @@ from .writer import ParamSpec, Writer, copy, write
 __version__ = "0.1.0"
 
 __all__ = [
-    "open", "C3DFile", "Limits", "Header", "HeaderEvent", "FrameLayout", "Group", "Parameter",
-    "C3DError", "NotC3DError", "TruncatedError", "InvalidHeaderError", "InvalidParameterError",
-    "InvalidDataError", "LimitExceededError", "ParameterNotFound", "Diagnostic", "Severity",
-    "write", "Writer", "copy", "ParamSpec", "__version__",
+                     "C3DError",
+                     "C3DFile",
+                     "Diagnostic",
+                     "FrameLayout",
+                     "Group",
+                     "Header",
+                     "HeaderEvent",
+                     "InvalidDataError",
+                     "InvalidHeaderError",
+                     "InvalidParameterError",
+                     "LimitExceededError",
+                     "Limits",
+                     "NotC3DError",
+                     "ParamSpec",
+                     "Parameter",
+                     "ParameterNotFound",
+                     "Severity",
+                     "TruncatedError",
+                     "Writer",
+                     "__version__",
+                     "copy",
+                     "open",
+                     "write",
 ]

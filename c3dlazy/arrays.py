@@ -9,7 +9,8 @@ Nothing is read before an index is applied; ``np.asarray(f.points)`` reads all.
 from __future__ import annotations
 
 import numbers
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -125,7 +126,7 @@ def _normalise(key: Any, shape: tuple[int, ...]) -> tuple[list, int | None, int 
         elif axis == 1 and c == 1:
             pos1 = i
         axis += c
-        if axis > 1 and pos1 is not None or axis > 2:
+        if (axis > 1 and pos1 is not None) or axis > 2:
             break
     if pos0 is None and len(shape):
         # nothing indexes axis 0 explicitly (only None / scalar booleans): index it fully

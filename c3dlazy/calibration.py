@@ -18,7 +18,7 @@ from .layout import FrameLayout
 from .parameters import ParameterIndex
 from .unsigned import UnsignedEngine
 
-__all__ = ["analog_calibration", "SAMPLE_BYTES"]
+__all__ = ["SAMPLE_BYTES", "analog_calibration"]
 
 #: bytes of frame data the heuristics may look at (the first frames only)
 SAMPLE_BYTES = 4 * 1024 * 1024

@@ -16,8 +16,13 @@ from .errors import Diagnostics, Severity
 from .layout import FrameLayout
 from .numbers import vax_to_ieee
 
-__all__ = ["AnalogCalibration", "PointDecoder", "decode_points", "decode_analogs",
-           "decode_raw_analogs"]
+__all__ = [
+    "AnalogCalibration",
+    "PointDecoder",
+    "decode_analogs",
+    "decode_points",
+    "decode_raw_analogs",
+]
 
 
 @dataclass(frozen=True)

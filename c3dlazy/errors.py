@@ -10,22 +10,23 @@ from __future__ import annotations
 
 import contextlib
 import enum
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
 __all__ = [
     "C3DError",
-    "NotC3DError",
-    "TruncatedError",
-    "InvalidHeaderError",
-    "InvalidParameterError",
-    "InvalidDataError",
-    "LimitExceededError",
-    "Severity",
     "Diagnostic",
     "Diagnostics",
+    "InvalidDataError",
+    "InvalidHeaderError",
+    "InvalidParameterError",
+    "LimitExceededError",
+    "NotC3DError",
+    "Severity",
+    "TruncatedError",
     "guard",
 ]
 
@@ -97,7 +98,7 @@ def guard(what: str) -> Iterator[None]:
     except (MemoryError, RecursionError) as exc:
         raise LimitExceededError(f"resource exhausted while {what}: {type(exc).__name__}",
                                  code="LIMIT_RESOURCES") from None
-    except Exception as exc:  # noqa: BLE001 - the contract: nothing else escapes
+    except Exception as exc:
         raise C3DError(f"internal error while {what}: {type(exc).__name__}: {exc}",
                        code="INTERNAL") from exc
 

@@ -7,19 +7,31 @@ an array is sliced or a chunk is streamed.
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, replace
 from types import MappingProxyType
-from typing import Any, Iterator, Mapping
+from typing import Any
 
 import numpy as np
 
 from .arrays import FrameReader, LazyArray, TimeAxis
 from .calibration import SAMPLE_BYTES, analog_calibration
-from .decode import AnalogCalibration, PointDecoder, decode_analogs, decode_points, \
-    decode_raw_analogs
-
-from .errors import (C3DError, Diagnostic, Diagnostics, LimitExceededError, Severity,
-                     TruncatedError, guard)
+from .decode import (
+    AnalogCalibration,
+    PointDecoder,
+    decode_analogs,
+    decode_points,
+    decode_raw_analogs,
+)
+from .errors import (
+    C3DError,
+    Diagnostic,
+    Diagnostics,
+    LimitExceededError,
+    Severity,
+    TruncatedError,
+    guard,
+)
 from .header import BLOCK, Header, read_header
 from .layout import FrameLayout, resolve_layout
 from .limits import Limits
@@ -27,7 +39,7 @@ from .parameters import Group, Parameter, ParameterIndex, walk_records
 from .source import SourceLike, StreamSource, make_source
 from .unsigned import UnsignedEngine
 
-__all__ = ["open", "C3DFile", "Chunk"]
+__all__ = ["C3DFile", "Chunk", "open"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -122,7 +134,7 @@ class C3DFile:
         self._calibration: AnalogCalibration | None = None
 
     # -- context management -----------------------------------------------------------
-    def __enter__(self) -> "C3DFile":
+    def __enter__(self) -> C3DFile:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -15,7 +15,7 @@ from typing import NamedTuple
 from .errors import Diagnostics, InvalidHeaderError, NotC3DError, Severity, TruncatedError
 from .numbers import DEC, FORMATS, INTEL, MIPS, PROCESSOR_CODES, NumberFormat
 
-__all__ = ["Header", "HeaderEvent", "ParameterSectionHeader", "read_header", "BLOCK"]
+__all__ = ["BLOCK", "Header", "HeaderEvent", "ParameterSectionHeader", "read_header"]
 
 BLOCK = 512
 KEY = 0x50

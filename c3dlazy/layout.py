@@ -14,8 +14,14 @@ from typing import Any
 
 import numpy as np
 
-from .errors import (Diagnostics, InvalidDataError, InvalidParameterError, LimitExceededError,
-                     Severity, TruncatedError)
+from .errors import (
+    Diagnostics,
+    InvalidDataError,
+    InvalidParameterError,
+    LimitExceededError,
+    Severity,
+    TruncatedError,
+)
 from .header import BLOCK, Header
 from .limits import Limits
 from .numbers import FORMATS, NumberFormat
@@ -461,7 +467,7 @@ def _frame_count(c: _Ctx, cands: dict[str, int], order: list[str], finfo: dict[s
                 c.interp["open_ended"] = True
             else:
                 F, source = 65535, "saturated POINT:FRAMES"
-        if fb == 0 and F > limits.max_frames_without_data:
+        if fb == 0 and limits.max_frames_without_data < F:
             sink.report("LIMIT_FRAMES_WITHOUT_DATA", f"frame count ({source})",
                         f"{F} frames declared but a frame holds no bytes; exposing "
                         f"{limits.max_frames_without_data} (Limits.max_frames_without_data)",

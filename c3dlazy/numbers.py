@@ -19,15 +19,15 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = [
-    "NumberFormat",
-    "INTEL",
     "DEC",
-    "MIPS",
     "FORMATS",
+    "INTEL",
+    "MIPS",
     "PROCESSOR_CODES",
-    "vax_to_ieee",
-    "ieee_to_vax",
+    "NumberFormat",
     "VaxReservedOperand",
+    "ieee_to_vax",
+    "vax_to_ieee",
 ]
 
 PROCESSOR_CODES = {84: "intel", 85: "dec", 86: "mips"}

@@ -14,26 +14,33 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
-from typing import Any, Iterator, Mapping
+from typing import Any
 
 import numpy as np
 
-from .errors import (C3DError, Diagnostics, InvalidParameterError, LimitExceededError, Severity,
-                     guard)
+from .errors import (
+    C3DError,
+    Diagnostics,
+    InvalidParameterError,
+    LimitExceededError,
+    Severity,
+    guard,
+)
 from .header import BLOCK
 from .limits import Limits
 from .numbers import NumberFormat
 
 __all__ = [
-    "RecordRef",
-    "WalkResult",
-    "walk_records",
+    "TYPE_NAMES",
     "Group",
     "Parameter",
     "ParameterIndex",
     "ParameterNotFound",
-    "TYPE_NAMES",
+    "RecordRef",
+    "WalkResult",
+    "walk_records",
 ]
 
 TYPE_NAMES = {-1: "char", 1: "byte", 2: "int", 4: "float"}
@@ -315,9 +322,9 @@ class Parameter:
     0 dimensions) or a numpy array of shape ``dims`` in Fortran order.
     """
 
-    __slots__ = ("group", "_ref", "_index", "_value", "_decoded", "_description")
+    __slots__ = ("_decoded", "_description", "_index", "_ref", "_value", "group")
 
-    def __init__(self, group: str, ref: RecordRef, index: "ParameterIndex") -> None:
+    def __init__(self, group: str, ref: RecordRef, index: ParameterIndex) -> None:
         self.group = group
         self._ref = ref
         self._index = index
@@ -488,10 +495,10 @@ class Parameter:
 class Group:
     """A group record and the parameters linked to it (mapping NAME -> Parameter)."""
 
-    __slots__ = ("name", "id", "ids", "locked", "_desc_ref", "_index", "parameters", "synthetic")
+    __slots__ = ("_desc_ref", "_index", "id", "ids", "locked", "name", "parameters", "synthetic")
 
     def __init__(self, name: str, gid: int, locked: bool, desc_ref: RecordRef | None,
-                 index: "ParameterIndex", synthetic: bool = False) -> None:
+                 index: ParameterIndex, synthetic: bool = False) -> None:
         self.name = name
         self.id = gid
         self.ids = [gid]
@@ -537,7 +544,7 @@ class Group:
 class _NameMap(Mapping):
     """Case-insensitive, read-only mapping; lenient mode may fall back to six characters."""
 
-    def __init__(self, index: "ParameterIndex", kind: str) -> None:
+    def __init__(self, index: ParameterIndex, kind: str) -> None:
         self._index = index
         self._kind = kind
 
@@ -600,7 +607,7 @@ class ParameterIndex:
         self._link()
 
     @classmethod
-    def empty(cls, fmt: NumberFormat, sink: Diagnostics, limits: Limits) -> "ParameterIndex":
+    def empty(cls, fmt: NumberFormat, sink: Diagnostics, limits: Limits) -> ParameterIndex:
         return cls(WalkResult([], 0, 0, 0, 0, "no parameter section", False), b"", 0, fmt, sink,
                    limits)
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["sample_arrays", "make_sample", "SAMPLE_PATH"]
+__all__ = ["SAMPLE_PATH", "make_sample", "sample_arrays"]
 
 SAMPLE_PATH = Path(__file__).resolve().parent / "data" / "sample.c3d"
 RATE, SECONDS, SAMPLES_PER_FRAME = 100.0, 2.0, 10

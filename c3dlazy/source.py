@@ -26,12 +26,12 @@ from typing import BinaryIO, Protocol, Union
 from .errors import C3DError, TruncatedError
 
 __all__ = [
-    "ByteSource",
-    "MmapSource",
     "BufferSource",
+    "ByteSource",
     "FileSource",
-    "StreamSource",
+    "MmapSource",
     "SourceLike",
+    "StreamSource",
     "make_source",
 ]
 
@@ -264,7 +264,7 @@ class FileSource:
 
 
 def builtins_open(path: str) -> BinaryIO:
-    return open(path, "rb")  # noqa: SIM115 - closed by FileSource.close
+    return open(path, "rb")
 
 
 class StreamSource:

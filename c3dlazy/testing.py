@@ -31,8 +31,15 @@ from hypothesis.extra import numpy as hnp
 
 from .writer import ParamSpec, write
 
-__all__ = ["C3DSample", "c3d_files", "write_kwargs", "parameter_values", "chunk_sizes",
-           "PROCESSORS", "STORAGES"]
+__all__ = [
+    "PROCESSORS",
+    "STORAGES",
+    "C3DSample",
+    "c3d_files",
+    "chunk_sizes",
+    "parameter_values",
+    "write_kwargs",
+]
 
 PROCESSORS = ("intel", "dec", "mips")
 STORAGES = ("float", "int")

@@ -18,7 +18,7 @@ import numpy as np
 
 from .errors import Diagnostics, Severity
 
-__all__ = ["Evidence", "UnsignedEngine", "UNSIGNED_FIELDS"]
+__all__ = ["UNSIGNED_FIELDS", "Evidence", "UnsignedEngine"]
 
 #: integer parameters whose entries are counts, indices, block or frame numbers, colours or
 #: flags (C3D-FORMAT.md 7.2): a negative signed reading can only mean the unsigned value.

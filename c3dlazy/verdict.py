@@ -39,9 +39,21 @@ from .file import open as c3d_open
 from .limits import Limits
 from .source import SourceLike
 
-__all__ = ["VALID", "WARNINGS", "INVALID", "EXIT_STATUS", "verdict_of", "diagnostic_record",
-           "error_record", "validation_record", "validate", "info_record", "summarise",
-           "exit_status", "jsonable"]
+__all__ = [
+    "EXIT_STATUS",
+    "INVALID",
+    "VALID",
+    "WARNINGS",
+    "diagnostic_record",
+    "error_record",
+    "exit_status",
+    "info_record",
+    "jsonable",
+    "summarise",
+    "validate",
+    "validation_record",
+    "verdict_of",
+]
 
 VALID, WARNINGS, INVALID = "valid", "warnings", "invalid"
 #: exit status of a batch whose worst verdict is the key

@@ -56,14 +56,15 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, BinaryIO, Iterable, Mapping, Sequence
+from typing import Any, BinaryIO
 
 import numpy as np
 
 from .numbers import FORMATS, NumberFormat
 
-__all__ = ["write", "Writer", "copy", "ParamSpec", "GroupSpec", "HeaderEventSpec"]
+__all__ = ["GroupSpec", "HeaderEventSpec", "ParamSpec", "Writer", "copy", "write"]
 
 BLOCK = 512
 MAX_EVENTS = 18
@@ -362,7 +363,7 @@ def _section(fmt: NumberFormat, records: list[_Rec], blocks: int | None = None) 
 # -- target handling ----------------------------------------------------------------------
 def _open_target(target: Any) -> tuple[BinaryIO, bool]:
     if isinstance(target, (str, os.PathLike)):
-        return open(target, "w+b"), True   # noqa: SIM115 - closed by the writer
+        return open(target, "w+b"), True
     if not hasattr(target, "write"):
         raise TypeError("target must be a path or a binary file object")
     return target, False
@@ -684,7 +685,7 @@ class Writer:
             if self._owns:
                 self._fh.close()
 
-    def __enter__(self) -> "Writer":
+    def __enter__(self) -> Writer:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:

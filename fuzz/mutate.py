@@ -125,7 +125,7 @@ def repair(data: bytes, rng: random.Random | None = None) -> bytes:
 
 
 def _put16(b: bytearray, pos: int, value: int, big: bool) -> None:
-    if 0 <= pos and pos + 2 <= len(b):
+    if pos >= 0 and pos + 2 <= len(b):
         b[pos:pos + 2] = (value & 0xFFFF).to_bytes(2, "big" if big else "little")
 
 

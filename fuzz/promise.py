@@ -34,16 +34,28 @@ import re
 import tempfile
 import time
 import traceback
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterable
+from typing import Any
 
 import numpy as np
 
 import c3dlazy
 from c3dlazy.errors import C3DError, Diagnostics, Severity
 
-__all__ = ["PromiseBroken", "Outcome", "NonSeekable", "check", "check_params", "full_read",
-           "SOURCES", "MODES", "replay", "MEM_FACTOR", "MEM_SLACK"]
+__all__ = [
+    "MEM_FACTOR",
+    "MEM_SLACK",
+    "MODES",
+    "SOURCES",
+    "NonSeekable",
+    "Outcome",
+    "PromiseBroken",
+    "check",
+    "check_params",
+    "full_read",
+    "replay",
+]
 
 SOURCES = ("bytes", "mmap", "pread", "stream")
 MODES = ("strict", "lenient")
@@ -161,7 +173,7 @@ class _Pass:
             return None
         except PromiseBroken:
             raise
-        except BaseException as exc:  # noqa: BLE001 - that is the point
+        except BaseException as exc:
             if isinstance(exc, (KeyboardInterrupt, SystemExit)):
                 raise
             raise self.broken(name, f"{type(exc).__name__} escaped: {exc}", exc) from exc
@@ -201,7 +213,7 @@ class _Pass:
                 raise self.broken("open", f"INTERNAL error (safety net hit): {exc}", exc) from exc
             self.outcome.open_error = exc.code
             return None
-        except BaseException as exc:  # noqa: BLE001
+        except BaseException as exc:
             if isinstance(exc, (KeyboardInterrupt, SystemExit)):
                 raise
             raise self.broken("open", f"{type(exc).__name__} escaped: {exc}", exc) from exc
@@ -229,7 +241,7 @@ class _Pass:
     def _diags(f) -> list:
         try:
             return list(f._sink)
-        except Exception:  # noqa: BLE001
+        except Exception:
             return []
 
 
@@ -265,7 +277,7 @@ def _parameters(f, p: _Pass) -> None:
     try:   # enumerating the mappings is pure bookkeeping: it may not fail at all
         params = list(f.parameters.values()) + list(idx.duplicates)
         groups = list(f.groups.values())
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         raise p.broken("enumerate parameters", f"{type(exc).__name__}: {exc}", exc) from exc
     for prm in params:
         ref = prm.record

@@ -46,8 +46,9 @@ _STAT = re.compile(r"^#(\d+)\s+(\w+)\s+cov: (\d+) ft: (\d+)(?: corp: (\d+)/(\S+)
 def replay_regressions(verbose: bool = True) -> list[str]:
     """Replay every saved input; return the names of those that break a promise."""
     sys.path.insert(0, str(REPO))
-    from fuzz import promise
     import warnings
+
+    from fuzz import promise
     warnings.simplefilter("ignore")
     broken = []
     files = sorted(REGRESSIONS.glob("*.bin"))

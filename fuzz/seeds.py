@@ -87,7 +87,7 @@ def generated() -> dict[str, bytes]:
         write = getattr(c3dlazy, "write", None)
         if write is None:
             from c3dlazy.writer import write
-    except Exception:  # noqa: BLE001 - the writer is optional for seeding
+    except Exception:
         write = None
     if write is not None:
         for proc in ("intel", "dec", "mips"):
@@ -107,7 +107,7 @@ def generated() -> dict[str, bytes]:
                               analog_rate=50.0 * S if A else None, storage=storage,
                               processor=proc, **kw)
                         out[f"gen-{proc}-{storage}-{kind}"] = buf.getvalue()
-                    except Exception:  # noqa: BLE001
+                    except Exception:
                         continue
     # hand-built shapes the writer never makes
     for fmt in ("intel", "dec", "mips"):

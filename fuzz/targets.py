@@ -24,10 +24,10 @@ import sys
 import atheris
 
 with atheris.instrument_imports(include=["c3dlazy"]):
-    import c3dlazy  # noqa: F401 - instrumented for coverage feedback
-    import c3dlazy.parameters  # noqa: F401
+    import c3dlazy
+    import c3dlazy.parameters
 
-from fuzz import mutate, promise  # noqa: E402 - after instrumentation
+from fuzz import mutate, promise
 
 #: the full-file targets use a small read budget: arrays never legitimately need more for
 #: inputs of -max_len bytes, and an overrun shows as LIMIT_READ_BYTES, not as a huge RSS

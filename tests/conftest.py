@@ -47,6 +47,17 @@ import sys as _sys  # noqa: E402
 
 if str(REPO) not in _sys.path:
     _sys.path.insert(0, str(REPO))
-from fuzz.rawc3d import (BLOCK, PROC, build_c3d, char_data, enc_i16, enc_real,  # noqa: E402,F401
-                         enc_u16, group_record, header_block, int_param, param_record,
-                         real_param)
+from fuzz.rawc3d import (  # noqa: E402,F401
+    BLOCK,
+    PROC,
+    build_c3d,
+    char_data,
+    enc_i16,
+    enc_real,
+    enc_u16,
+    group_record,
+    header_block,
+    int_param,
+    param_record,
+    real_param,
+)

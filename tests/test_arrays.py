@@ -15,11 +15,11 @@ import os
 
 import numpy as np
 import pytest
+from conftest import corpus_path, requires_corpus
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import c3dlazy
-from conftest import corpus_path, requires_corpus
 
 pytestmark = requires_corpus
 

@@ -10,14 +10,13 @@ supplies it. Data are read in lenient mode; the JSON rounds to 6 significant dig
 
 from __future__ import annotations
 
-import struct
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import corpus_files, corpus_id, corpus_path, expected_for, requires_corpus
 
 import c3dlazy
-from conftest import corpus_files, corpus_id, corpus_path, expected_for, requires_corpus
 
 pytestmark = requires_corpus
 

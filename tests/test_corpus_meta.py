@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import corpus_files, corpus_id, corpus_path, expected_for, requires_corpus
 
 import c3dlazy
-from conftest import corpus_files, corpus_id, corpus_path, expected_for, requires_corpus
 
 pytestmark = requires_corpus
 

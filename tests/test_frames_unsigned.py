@@ -9,10 +9,21 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import (
+    BLOCK,
+    build_c3d,
+    char_data,
+    corpus_path,
+    enc_i16,
+    enc_real,
+    enc_u16,
+    group_record,
+    int_param,
+    param_record,
+    real_param,
+)
 
 import c3dlazy
-from conftest import (BLOCK, build_c3d, char_data, corpus_path, enc_i16, enc_real, enc_u16,
-                      group_record, int_param, param_record, real_param)
 
 FRAME_COUNTS = [32767, 32768, 40000, 65535, 65536, 70000, 140000]
 

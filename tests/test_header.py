@@ -8,10 +8,18 @@ import struct
 
 import numpy as np
 import pytest
+from conftest import (
+    BLOCK,
+    build_c3d,
+    corpus_path,
+    enc_real,
+    group_record,
+    int_param,
+    real_param,
+    requires_corpus,
+)
 
 import c3dlazy
-from conftest import (BLOCK, build_c3d, corpus_path, enc_real, group_record, int_param,
-                      real_param, requires_corpus)
 
 MODES = ("strict", "lenient")
 

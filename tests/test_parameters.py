@@ -7,10 +7,19 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import (
+    BLOCK,
+    build_c3d,
+    char_data,
+    enc_i16,
+    enc_real,
+    group_record,
+    int_param,
+    param_record,
+    real_param,
+)
 
 import c3dlazy
-from conftest import (BLOCK, build_c3d, char_data, enc_i16, enc_real, group_record, int_param,
-                      param_record, real_param)
 
 MODES = ("strict", "lenient")
 
@@ -487,8 +496,8 @@ def test_continuation_labels_are_merged_in_numeric_order(mode: str) -> None:
 @pytest.mark.parametrize("mode", MODES)
 def test_utf8_and_latin1_text(mode: str) -> None:
     recs = [G1,
-            param_record("UTF", 1, -1, (8, 1), "Hüfte".encode("utf-8").ljust(8),
-                         desc="Größe".encode("utf-8")),
+            param_record("UTF", 1, -1, (8, 1), "Hüfte".encode().ljust(8),
+                         desc="Größe".encode()),
             param_record("LAT", 1, -1, (8, 1), "Hüfte".encode("latin-1").ljust(8),
                          desc="Größe".encode("latin-1"))]
     with c3dlazy.open(build_c3d(recs), mode=mode) as f:

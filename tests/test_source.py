@@ -15,11 +15,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import (
+    BLOCK,
+    build_c3d,
+    char_data,
+    corpus_path,
+    group_record,
+    int_param,
+    param_record,
+    real_param,
+    requires_corpus,
+)
 
 import c3dlazy
 from c3dlazy.source import BufferSource, FileSource, MmapSource, StreamSource, make_source
-from conftest import (BLOCK, build_c3d, char_data, corpus_path, group_record, int_param,
-                      param_record, real_param, requires_corpus)
 
 SAMPLES = ["c3d.org/sample_01/Eb015pi.c3d", "c3d.org/sample_02/sgi_int.c3d",
            "c3d.org/sample_01/Eb015vr.c3d", "c3d.org/sample_33/bigparlove.c3d",

@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import corpus_path, requires_corpus
 
 import c3dlazy
-from conftest import corpus_path, requires_corpus
 
 pytestmark = requires_corpus
 

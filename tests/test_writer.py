@@ -9,6 +9,7 @@ import struct
 
 import numpy as np
 import pytest
+from conftest import CORPUS, corpus_files, corpus_id
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -17,8 +18,6 @@ from c3dlazy.errors import Severity
 from c3dlazy.numbers import FORMATS
 from c3dlazy.testing import C3DSample, c3d_files, chunk_sizes, write_kwargs
 from c3dlazy.writer import GroupSpec, ParamSpec, Writer, copy, write
-
-from conftest import CORPUS, corpus_files, corpus_id
 
 PROCS = ("intel", "dec", "mips")
 STORAGES = ("float", "int")
