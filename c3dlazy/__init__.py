@@ -21,6 +21,7 @@ from .header import Header, HeaderEvent
 from .layout import FrameLayout
 from .limits import Limits
 from .parameters import Group, Parameter, ParameterNotFound
+from .push import PushReader
 from .writer import ParamSpec, Writer, copy, write
 
 __version__ = "0.1.0"
@@ -42,6 +43,7 @@ __all__ = [
                      "ParamSpec",
                      "Parameter",
                      "ParameterNotFound",
+                     "PushReader",
                      "Severity",
                      "TruncatedError",
                      "Writer",

@@ -16,7 +16,6 @@ import numpy as np
 
 from .errors import C3DError, LimitExceededError
 from .layout import FrameLayout
-from .source import StreamSource
 
 __all__ = ["FrameReader", "LazyArray", "TimeAxis"]
 
@@ -34,7 +33,7 @@ class FrameReader:
         lay = self.layout
         if n <= 0 or lay.frame_bytes == 0:
             return np.zeros(max(n, 0), dtype=self.dtype)
-        if isinstance(self.source, StreamSource):
+        if self.source.kind == "stream":
             raise C3DError("a non-seekable stream can only be read in order: use iter_chunks()",
                            code="STREAM_RANDOM_ACCESS")
         offset = lay.frame_offset(lo)

@@ -24,14 +24,15 @@ from .decode import (
     decode_raw_analogs,
 )
 from .errors import (
+    MODES,
     C3DError,
     Diagnostic,
     Diagnostics,
     LimitExceededError,
     Severity,
-    TruncatedError,
     guard,
 )
+from .feed import FrameFeed, chunk_frames
 from .header import BLOCK, Header, read_header
 from .layout import FrameLayout, resolve_layout
 from .limits import Limits
@@ -62,6 +63,9 @@ class Chunk:
 
 _builtin_open = open
 
+#: bytes asked of a non-seekable stream per read once the frames start
+STREAM_PIECE = 1024 * 1024
+
 
 def _read_parameters(source, header: Header, psh, fmt, sink: Diagnostics,
                      limits: Limits) -> ParameterIndex:
@@ -70,7 +74,10 @@ def _read_parameters(source, header: Header, psh, fmt, sink: Diagnostics,
     base = psh.offset
     max_blocks = min(255, limits.max_parameter_blocks)
     hard = base + max_blocks * BLOCK
-    if isinstance(source, StreamSource):
+    if hasattr(source, "ensure"):
+        # a stream buffers the whole 255-block window (or all of a smaller input, whose
+        # size is then known as for a file): what follows never depends on how much more
+        # happened to arrive
         source.ensure(hard)
     avail = source.size if source.size is not None else source.available
     hard = min(hard, avail)
@@ -102,8 +109,8 @@ def _read_parameters(source, header: Header, psh, fmt, sink: Diagnostics,
                 if hard2 > hard:
                     sink.report("PARAM_REWALK", "parameter section",
                                 f"walk cut at the header data start (block {header.data_start}); "
-                                f"re-walking up to POINT:DATA_START block {pm}", raw=header.data_start,
-                                chosen=pm, severity=Severity.INFO)
+                                f"re-walking up to POINT:DATA_START block {pm}",
+                                raw=header.data_start, chosen=pm, severity=Severity.INFO)
                     section = source.read(base, hard2 - base, "parameter section")
                     walk = walk_records(section, base, hard2, soft, fmt, sink, limits)
                     index = ParameterIndex(walk, section, base, fmt, sink, limits)
@@ -132,6 +139,8 @@ class C3DFile:
         self._reader = FrameReader(source, layout)
         self._points = PointDecoder(layout, sink)
         self._calibration: AnalogCalibration | None = None
+        # a stream moves on: keep block 1 while it is still buffered
+        self._head = source.read(0, BLOCK, "header") if source.kind == "stream" else None
 
     # -- context management -----------------------------------------------------------
     def __enter__(self) -> C3DFile:
@@ -274,12 +283,25 @@ class C3DFile:
                                                        self._engine, self._sample_records())
         return self._calibration
 
+    def _calibrate_from(self, sample: np.ndarray | None) -> None:
+        """Compute the calibration from these first frame records (streams: before they go)."""
+        if self._calibration is None:
+            with guard("computing the analog calibration"):
+                self._calibration = analog_calibration(self._index, self.layout, self._sink,
+                                                       self._engine, sample)
+
+    def _count_from_stream(self, frames: int) -> None:
+        """An open-ended stream has ended: its frame count is now known."""
+        self.layout = replace(self.layout, frame_count=frames, open_ended=False)
+        self._interp.update(frame_count=frames, frame_count_source="end of stream")
+        self._cache.clear()
+
     def _sample_records(self) -> np.ndarray | None:
         lay = self.layout
         if not lay.analog_per_frame or not lay.frame_count:
             return None
         n = min(lay.frame_count, 256, max(1, SAMPLE_BYTES // lay.frame_bytes))
-        if isinstance(self._source, StreamSource):
+        if self._source.kind == "stream":
             avail = self._source.ensure(lay.frame_offset(n)) - lay.data_offset
             n = max(0, min(n, avail // lay.frame_bytes))
             if n == 0:
@@ -391,6 +413,8 @@ class C3DFile:
     def raw_header(self) -> bytes:
         """Block 1 exactly as stored (512 bytes)."""
         self._check_open()
+        if self._head is not None:
+            return self._head
         return self._source.read(0, BLOCK, "header")
 
     def read_raw_frames(self, start: int, stop: int) -> bytes | bytearray:
@@ -399,7 +423,10 @@ class C3DFile:
         F = self.frame_count
         if not (0 <= start <= stop <= F):
             raise IndexError(f"frame range {start}..{stop} outside 0..{F}")
-        if stop - start > 0 and isinstance(self._source, StreamSource):
+        if stop - start > 0 and self._source.kind == "stream":
+            if not isinstance(self._source, StreamSource):
+                raise C3DError("frames fed to a PushReader come out as chunks only",
+                               code="STREAM_RANDOM_ACCESS", where="read_raw_frames")
             return self._source.read_forward(self.layout.frame_offset(start),
                                              (stop - start) * self.layout.frame_bytes)
         n = (stop - start) * self.layout.frame_bytes
@@ -446,34 +473,17 @@ class C3DFile:
     def _iter_chunks(self, frames: int) -> Iterator[Chunk]:
         lay = self.layout
         F = lay.frame_count
+        if self._source.kind == "stream":
+            yield from self._iter_stream(frames)
+            return
         if lay.frame_bytes == 0:
             for lo in range(0, F, frames):
                 yield self._chunk(lo, np.zeros(min(frames, F - lo), dtype=self._reader.dtype))
             return
-        frames = max(1, min(frames, self.limits.max_read_bytes // max(1, lay.frame_bytes)))
-        stream = isinstance(self._source, StreamSource)
-        if stream:
-            self.calibration  # noqa: B018 - computed from buffered frames before they go
-        if stream and lay.open_ended:
-            yield from self._iter_open_ended(frames)
-            return
+        frames = chunk_frames(frames, lay.frame_bytes, self.limits)
         for lo in range(0, F, frames):
             hi = min(F, lo + frames)
-            if stream:
-                want = (hi - lo) * lay.frame_bytes
-                data = self._source.read_forward(lay.frame_offset(lo), want)
-                got = len(data) // lay.frame_bytes
-                if got < hi - lo:
-                    self._sink.report("TRUNCATED", "data section",
-                                      f"the stream ended after {lo + got} of {F} declared frames",
-                                      raw=F, chosen=lo + got, severity=Severity.ERROR,
-                                      error=TruncatedError, offset=lay.frame_offset(lo + got))
-                    if got:
-                        yield self._chunk(lo, self._reader.records_from_bytes(data, got))
-                    return
-                recs = self._reader.records_from_bytes(data, hi - lo)
-            else:
-                recs = self._reader.records(lo, hi)
+            recs = self._reader.records(lo, hi)
             chunk = self._chunk(lo, recs)
             del recs
             if hasattr(self._source, "release"):
@@ -481,29 +491,25 @@ class C3DFile:
                 self._source.release(lay.frame_offset(lo), (hi - lo) * lay.frame_bytes)
             yield chunk
 
-    def _iter_open_ended(self, frames: int) -> Iterator[Chunk]:
-        """A stream that states no frame count: frames until the stream ends."""
-        lay = self.layout
-        fb = lay.frame_bytes
-        lo = 0
+    def _iter_stream(self, frames: int) -> Iterator[Chunk]:
+        """A non-seekable stream: read pieces and push them through the incremental core
+        (:class:`c3dlazy.feed.FrameFeed`, the same one :class:`c3dlazy.PushReader` uses)."""
+        src = self._source
+        start, buffered = src.take_from(self.layout.data_offset)
+        if start > self.layout.data_offset:
+            raise C3DError("the stream's frames were already read (streams are read once)",
+                           code="STREAM_BACKWARDS", where="iter_chunks", offset=start)
+        feed = FrameFeed(self, frames, start)
+        yield from feed.push(buffered)
+        del buffered
+        piece = max(StreamSource.CHUNK, min(feed.chunk_frames * self.layout.frame_bytes,
+                                            STREAM_PIECE))
         while True:
-            data = self._source.read_forward(lay.frame_offset(lo), frames * fb)
-            got = len(data) // fb
-            if got:
-                yield self._chunk(lo, self._reader.records_from_bytes(data, got))
-            lo += got
-            if got < frames:
+            data = src.pull(piece)
+            if not data:
                 break
-        if len(data) % fb:
-            self._sink.report("TRAILING_BYTES", "end of stream",
-                              f"{len(data) % fb} bytes after the last whole frame",
-                              raw=len(data) % fb, chosen="ignored", severity=Severity.INFO)
-        self._sink.report("FRAMES_FROM_STREAM", "frame count",
-                          f"no frame count stated (POINT:FRAMES saturated); the stream held {lo} "
-                          "frames", raw=None, chosen=lo, severity=Severity.INFO)
-        self.layout = replace(lay, frame_count=lo, open_ended=False)
-        self._interp.update(frame_count=lo, frame_count_source="end of stream")
-        self._cache.clear()
+            yield from feed.push(data)
+        yield from feed.finish()
 
     def _per_item(self, key: str, count: int) -> list[str]:
         """A merged per-point/per-channel text list, padded with "" (reported) or cut to count."""
@@ -572,22 +578,35 @@ def open(source: SourceLike, mode: str = "strict", limits: Limits | None = None,
         exception type escapes for any input bytes.
     """
     limits = limits or Limits()
-    sink = Diagnostics(mode, limits.max_diagnostics)
-    engine = UnsignedEngine(unsigned, sink)
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, not {mode!r}")
     name = os.fspath(source) if isinstance(source, (str, os.PathLike)) else \
         getattr(source, "name", f"<{type(source).__name__}>")
     src, owns = make_source(source, backend, max_stream_buffer=limits.max_stream_header_bytes)
     try:
-        # a stray exception is a bug, not a file problem: guard() still surfaces it as
-        # C3DError (INTERNAL, original as __cause__) and sets the float-error context
-        with guard("parsing"):
-            header, fmt, psh = read_header(src, sink)
-            index = _read_parameters(src, header, psh, fmt, sink, limits)
-            size = src.size
-            layout, interp = resolve_layout(header, index, fmt, size, sink, limits, engine)
-            return C3DFile(src, owns, header, fmt, index, layout, interp, sink, engine,
-                           limits, str(name))
+        return parse(src, owns, mode, limits, unsigned, str(name))
     except C3DError:
         if owns:
             src.close()
         raise
+
+
+def parse(src, owns: bool, mode: str, limits: Limits, unsigned: bool | None,
+          name: str) -> C3DFile:
+    """Header, parameters and layout of a byte source: the :class:`C3DFile` over it.
+
+    Shared by :func:`open` and :class:`c3dlazy.PushReader` (whose fed source raises
+    :class:`~c3dlazy.source.NeedBytes` until the bytes this needs have arrived; each
+    attempt starts from a fresh diagnostics sink).
+    """
+    sink = Diagnostics(mode, limits.max_diagnostics)
+    engine = UnsignedEngine(unsigned, sink)
+    # a stray exception is a bug, not a file problem: guard() still surfaces it as
+    # C3DError (INTERNAL, original as __cause__) and sets the float-error context
+    with guard("parsing"):
+        header, fmt, psh = read_header(src, sink)
+        index = _read_parameters(src, header, psh, fmt, sink, limits)
+        size = src.size
+        layout, interp = resolve_layout(header, index, fmt, size, sink, limits, engine)
+        return C3DFile(src, owns, header, fmt, index, layout, interp, sink, engine, limits,
+                       name)

@@ -32,6 +32,10 @@ class Limits:
     max_read_bytes:
         Bytes one array read (``f.points[a:b]``, ``np.asarray(f.analogs)``) may
         materialise; larger requests must be sliced or streamed.
+    max_chunk_bytes:
+        Frame bytes one ``iter_chunks`` chunk (or one :class:`~c3dlazy.PushReader`
+        chunk) holds at most; a frame larger than this is still read, one per chunk.
+        Stream buffers grow with the bytes that arrive, never to a declared size.
     max_stream_header_bytes:
         Bytes buffered from a non-seekable stream before the data section starts.
     max_diagnostics:
@@ -50,6 +54,7 @@ class Limits:
     max_analog_channels: int = 65_535
     max_analog_samples_per_frame: int = 65_535
     max_read_bytes: int = 1024 * MiB
+    max_chunk_bytes: int = 32 * MiB
     max_stream_header_bytes: int = 64 * MiB
     max_diagnostics: int = 10_000
     max_frames_without_data: int = 65_535

@@ -23,13 +23,15 @@ import mmap
 import os
 from typing import BinaryIO, Protocol, Union
 
-from .errors import C3DError, TruncatedError
+from .errors import C3DError, LimitExceededError, TruncatedError
 
 __all__ = [
     "BufferSource",
     "ByteSource",
+    "FeedBuffer",
     "FileSource",
     "MmapSource",
+    "NeedBytes",
     "SourceLike",
     "StreamSource",
     "make_source",
@@ -267,26 +269,38 @@ def builtins_open(path: str) -> BinaryIO:
     return open(path, "rb")
 
 
-class StreamSource:
-    """A forward-only stream (pipe, socket file, upload body).
+class NeedBytes(BaseException):
+    """Internal signal of a fed source: the parse needs bytes up to ``upto`` first.
 
-    Bytes are buffered from the start of the stream while the header and the
-    parameter section are parsed (random access inside the buffer, at most
-    ``max_buffer`` bytes). :meth:`release_before` then drops the buffer up to the
-    data section, and frames are read strictly in order.
+    A ``BaseException`` on purpose: it must pass through :func:`c3dlazy.errors.guard`
+    (which turns stray ``Exception`` into ``C3DError``) to the :class:`~c3dlazy.PushReader`
+    that retries the parse once the bytes are there. It never reaches a caller.
+    """
+
+    def __init__(self, upto: int) -> None:
+        super().__init__(upto)
+        self.upto = upto
+
+
+class FeedBuffer:
+    """A forward-only input whose bytes are handed in as they arrive (sans-IO).
+
+    Bytes are kept from the start of the input while the header and the parameter
+    section are parsed (random access inside the buffer, at most ``max_buffer``
+    bytes). Asking for bytes that have not arrived raises :class:`NeedBytes` while
+    ``parsing`` is set, so the parse can be retried once they are there.
+    :meth:`take_from` then hands the buffered frame bytes over and empties the
+    buffer.
     """
 
     kind = "stream"
-    CHUNK = 64 * 1024
 
-    def __init__(self, stream: BinaryIO, *, max_buffer: int = 64 * 1024 * 1024,
-                 owns: bool = False) -> None:
-        self._stream = stream
-        self._owns = owns       # close the stream too (c3dlazy opened it from a path)
+    def __init__(self, *, max_buffer: int = 64 * 1024 * 1024) -> None:
         self._buf = bytearray()
-        self._base = 0          # file offset of self._buf[0]
+        self._base = 0          # input offset of self._buf[0]
         self._eof = False
         self._max_buffer = max_buffer
+        self.parsing = True
         self.bytes_read = 0
 
     @property
@@ -298,29 +312,30 @@ class StreamSource:
         """Bytes known to exist so far (a lower bound of the size)."""
         return self._base + len(self._buf)
 
-    def _fill(self, upto: int) -> None:
-        while not self._eof and self._base + len(self._buf) < upto:
-            want = max(self.CHUNK, upto - self._base - len(self._buf))
-            if len(self._buf) + want > self._max_buffer:
-                want = self._max_buffer - len(self._buf)
-                if want <= 0:
-                    from .errors import LimitExceededError
-                    raise LimitExceededError(
-                        f"stream buffer limit of {self._max_buffer} bytes reached",
-                        code="LIMIT_STREAM_BUFFER", offset=self.available)
-            try:
-                part = self._stream.read(want)
-            except (OSError, ValueError) as exc:
-                raise TruncatedError(f"stream read failed: {exc}", code="TRUNCATED",
-                                     offset=self.available) from None
-            if not part:
-                self._eof = True
-                break
-            self._buf += part
+    @property
+    def eof(self) -> bool:
+        return self._eof
+
+    def append(self, data: bytes | bytearray | memoryview) -> None:
+        """Buffer more bytes (refused beyond ``max_buffer``)."""
+        if len(self._buf) + len(data) > self._max_buffer:
+            raise LimitExceededError(f"stream buffer limit of {self._max_buffer} bytes reached",
+                                     code="LIMIT_STREAM_BUFFER", offset=self.available)
+        self._buf += data
+
+    def end(self) -> None:
+        """The input has ended: the size is known from now on."""
+        self._eof = True
+
+    def _short(self, upto: int) -> None:
+        """Bytes up to ``upto`` are wanted but have not arrived (and the input goes on)."""
+        if self.parsing:
+            raise NeedBytes(upto)
 
     def ensure(self, upto: int) -> int:
-        """Buffer up to ``upto`` bytes (or the end); return the bytes now known to exist."""
-        self._fill(upto)
+        """Bytes up to ``upto`` (or the end) must be there; return the bytes known to exist."""
+        if not self._eof and self.available < upto:
+            self._short(upto)
         return self.available
 
     def read(self, offset: int, n: int, what: str = "bytes") -> bytes:
@@ -329,13 +344,90 @@ class StreamSource:
         if offset < self._base:
             raise C3DError(f"{what}: stream already consumed past byte {offset}",
                            code="STREAM_BACKWARDS", where=what, offset=offset)
-        self._fill(offset + n)
-        _check_range(offset, n, self._base + len(self._buf), what)
+        self.ensure(offset + n)
+        _check_range(offset, n, self.available, what)
         lo = offset - self._base
         self.bytes_read += n
         return bytes(self._buf[lo:lo + n])
 
     view = read
+
+    def take_from(self, offset: int) -> tuple[int, bytearray]:
+        """Hand the buffered bytes from ``offset`` on to the frame decoder, empty the buffer.
+
+        Returns the input offset of the first byte handed over (``offset``, or the
+        end of what arrived when that lies before ``offset``) and the bytes.
+        """
+        lo = min(max(0, offset - self._base), len(self._buf))
+        out = self._buf[lo:] if lo else self._buf
+        start = self._base + lo
+        self._base += len(self._buf)
+        self._buf = bytearray()
+        self.parsing = False
+        return start, out
+
+    def close(self) -> None:
+        self._buf = bytearray()
+
+    def __repr__(self) -> str:
+        return (f"<{type(self).__name__} at byte {self.available}"
+                f"{' eof' if self._eof else ''}>")
+
+
+class StreamSource(FeedBuffer):
+    """A forward-only stream (pipe, socket file, upload body) read by the library.
+
+    The same buffer as :class:`FeedBuffer`, filled by reading the stream whenever
+    bytes are wanted; after the parameters, :meth:`pull` reads the frame bytes
+    in pieces for the incremental frame decoder (:mod:`c3dlazy.feed`).
+    """
+
+    CHUNK = 64 * 1024
+
+    def __init__(self, stream: BinaryIO, *, max_buffer: int = 64 * 1024 * 1024,
+                 owns: bool = False) -> None:
+        super().__init__(max_buffer=max_buffer)
+        self._stream = stream
+        self._owns = owns       # close the stream too (c3dlazy opened it from a path)
+
+    def pull(self, n: int) -> bytes:
+        """Read up to ``n`` bytes from the stream (``b""`` at its end), unbuffered.
+
+        Only once the buffer is empty (after :meth:`take_from`): the bytes are not kept.
+        """
+        if self._buf:
+            raise C3DError("pull() with bytes still buffered", code="STREAM_BACKWARDS")
+        if self._eof or n <= 0:
+            return b""
+        try:
+            part = self._stream.read(n)
+        except (OSError, ValueError) as exc:
+            raise TruncatedError(f"stream read failed: {exc}", code="TRUNCATED",
+                                 offset=self.available) from None
+        if not part:
+            self._eof = True
+            return b""
+        self._base += len(part)
+        self.bytes_read += len(part)
+        return part
+
+    def _short(self, upto: int) -> None:
+        while not self._eof and self.available < upto:
+            room = self._max_buffer - len(self._buf)
+            if room <= 0:
+                raise LimitExceededError(
+                    f"stream buffer limit of {self._max_buffer} bytes reached",
+                    code="LIMIT_STREAM_BUFFER", offset=self.available)
+            want = min(room, max(self.CHUNK, upto - self.available))
+            try:
+                part = self._stream.read(want)
+            except (OSError, ValueError) as exc:
+                raise TruncatedError(f"stream read failed: {exc}", code="TRUNCATED",
+                                     offset=self.available) from None
+            if not part:
+                self._eof = True
+                break
+            self.append(part)
 
     def release_before(self, offset: int) -> None:
         """Forget buffered bytes before ``offset`` (reading forward from there stays possible)."""
@@ -343,64 +435,40 @@ class StreamSource:
             return
         drop = offset - self._base
         if drop >= len(self._buf):
-            # Skip unbuffered bytes by reading and discarding them.
             skip = drop - len(self._buf)
-            self._buf.clear()
-            self._base += drop - skip
-            while skip > 0 and not self._eof:
-                part = self._stream.read(min(skip, self.CHUNK))
+            self._base += len(self._buf)
+            self._buf = bytearray()
+            while skip > 0:
+                part = self.pull(min(skip, self.CHUNK))
                 if not part:
-                    self._eof = True
                     break
                 skip -= len(part)
-                self._base += len(part)
         else:
             del self._buf[:drop]
             self._base = offset
 
     def read_forward(self, offset: int, n: int, what: str = "frames") -> bytearray:
-        """Read ``n`` bytes at ``offset`` (>= the current position) and drop what precedes."""
+        """``n`` bytes at ``offset`` (>= the current position), dropping what precedes;
+        fewer at the end of the stream. The result grows with the bytes that arrive."""
         self.release_before(offset)
         if offset != self._base:
             raise TruncatedError(f"{what}: stream ended before byte {offset}", code="TRUNCATED",
                                  where=what, offset=self._base)
-        # one buffer of exactly n bytes, filled in place: what was buffered, then readinto
-        out = bytearray(n)
-        have = min(n, len(self._buf))
-        out[:have] = self._buf[:have]
-        del self._buf[:have]
-        got = have
-        view = memoryview(out)
-        while got < n and not self._eof:
-            try:
-                if hasattr(self._stream, "readinto"):
-                    k = self._stream.readinto(view[got:])
-                else:
-                    part = self._stream.read(n - got)
-                    k = len(part)
-                    view[got:got + k] = part
-            except (OSError, ValueError) as exc:
-                raise TruncatedError(f"stream read failed: {exc}", code="TRUNCATED",
-                                     offset=self._base + got) from None
-            if not k:
-                self._eof = True
+        out = self._buf[:n]
+        del self._buf[:len(out)]
+        self._base += len(out)
+        while len(out) < n:
+            part = self.pull(min(n - len(out), 1024 * 1024))
+            if not part:
                 break
-            got += k
-        view.release()
-        self._base += got
-        self.bytes_read += got
-        if got < n:
-            del out[got:]
+            out += part
         return out
 
     def close(self) -> None:
-        self._buf = bytearray()
+        super().close()
         if self._owns:
             self._owns = False
             self._stream.close()
-
-    def __repr__(self) -> str:
-        return f"<StreamSource at byte {self.available}{' eof' if self._eof else ''}>"
 
 
 def make_source(source: SourceLike, backend: str | None = None, *,

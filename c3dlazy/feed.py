@@ -1,0 +1,248 @@
+"""The incremental frame decoder: frame bytes in, decoded chunks out, as the bytes arrive.
+
+One core for every forward-only input: the non-seekable stream backend of
+:meth:`c3dlazy.C3DFile.iter_chunks` reads pieces from its stream and pushes them
+here, and :class:`c3dlazy.PushReader` pushes what its caller feeds. Both decode
+through the file's ``_chunk`` (the kernels of :mod:`c3dlazy.decode`).
+
+Memory is bounded by the bytes that arrived plus a fixed budget: nothing is
+allocated from a declared count. Pending bytes are at most one chunk
+(``Limits.max_chunk_bytes``, or one frame when a frame is larger), the
+calibration sample (``calibration.SAMPLE_BYTES``) and one block held back at the
+end of the data so block padding can be told from frames when the input ends
+(C3D-FORMAT.md 6.3: "read until the stream ends" counts exclude trailing all-zero
+frames inside the final block).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .calibration import SAMPLE_BYTES
+from .errors import Severity, TruncatedError
+from .header import BLOCK
+from .limits import Limits
+
+__all__ = ["FrameFeed", "chunk_frames"]
+
+
+def chunk_frames(frames: int, frame_bytes: int, limits: Limits) -> int:
+    """Frames per chunk: ``frames``, cut so a chunk holds at most ``max_chunk_bytes``
+    (but always one frame, however large)."""
+    if frame_bytes <= 0:
+        return frames
+    return max(1, min(frames, limits.max_chunk_bytes // frame_bytes))
+
+
+def _padding_frames(tail: bytes | bytearray | memoryview, tail_start: int, frames: int,
+                    frame_bytes: int, data_offset: int) -> int:
+    """Trailing all-zero frames wholly inside the final 512-byte block of a padded input."""
+    end = tail_start + len(tail)
+    if frames <= 0 or frame_bytes <= 0 or end % BLOCK:
+        return 0
+    first_allowed = max(end - BLOCK, tail_start, data_offset)
+    mv = memoryview(tail)
+    count = 0
+    for k in range(frames - 1, -1, -1):
+        lo = data_offset + k * frame_bytes
+        hi = lo + frame_bytes
+        if lo < first_allowed or hi > end or any(mv[lo - tail_start:hi - tail_start]):
+            break
+        count += 1
+    return count
+
+
+class FrameFeed:
+    """Turns frame bytes pushed in order into :class:`~c3dlazy.file.Chunk` objects.
+
+    ``file`` is the open :class:`~c3dlazy.C3DFile` (layout, sink, decode, calibration);
+    ``start`` is the input offset of the first byte that will be pushed.
+    """
+
+    def __init__(self, file: Any, frames: int, start: int) -> None:
+        lay = file.layout
+        self._file = file
+        self._sink = file._sink
+        self._fb = lay.frame_bytes
+        self._d = lay.data_offset
+        self._open_ended = lay.open_ended
+        self._F: int | None = None if lay.open_ended else lay.frame_count
+        self._k = chunk_frames(frames, self._fb, file.limits)
+        self._at = start            # input offset of the next byte pushed
+        self._lo = 0                # next frame to hand out
+        self._pend = bytearray()    # frame bytes from frame _lo on, not yet handed out
+        self._ppos = 0              # bytes of _pend already handed out
+        self._mv = memoryview(b"")  # the rest of the piece being pushed
+        self._beyond = 0            # bytes after the last declared frame (ignored)
+        self._finished = False
+        n = min(self._F or 0, 256, max(1, SAMPLE_BYTES // max(1, self._fb)))
+        self._sample = n if lay.analog_per_frame and self._fb else 0
+        if not self._sample:
+            self._calibrate(0)
+
+    @property
+    def frames_done(self) -> int:
+        """Frames handed out so far."""
+        return self._lo
+
+    @property
+    def chunk_frames(self) -> int:
+        return self._k
+
+    # -- bytes in ---------------------------------------------------------------------
+    def _accept(self, data: bytes | bytearray | memoryview) -> memoryview:
+        """The frame bytes of ``data``: what precedes the data start or follows the last
+        declared frame is counted and dropped."""
+        mv = memoryview(data)
+        if mv.ndim != 1 or mv.itemsize != 1:
+            mv = mv.cast("B")
+        n = len(mv)
+        lo = max(0, min(n, self._d - self._at))
+        hi = n
+        if self._F is not None and self._fb:
+            hi = max(lo, min(n, self._d + self._F * self._fb - self._at))
+        self._beyond += n - hi
+        self._at += n
+        return mv[lo:hi]
+
+    def _have(self) -> int:
+        return len(self._pend) - self._ppos + len(self._mv)
+
+    def _certain(self) -> int:
+        """Whole frames that may be handed out now (none that could still turn out to be
+        block padding when the input ends here)."""
+        have = self._have()
+        whole = have // self._fb
+        if self._F is not None:
+            whole = min(whole, self._F - self._lo)
+            if self._lo + whole == self._F:
+                return whole       # every declared frame is here: no truncation, no padding
+        return min(whole, max(0, have - BLOCK) // self._fb)
+
+    def _take(self, n: int) -> bytes | bytearray:
+        """The next ``n`` pending bytes, from the buffered rest first, then the piece."""
+        buffered = len(self._pend) - self._ppos
+        if buffered == 0:
+            out: bytes | bytearray = bytes(self._mv[:n])
+            self._mv = self._mv[n:]
+        elif self._ppos == 0 and buffered == n:
+            out, self._pend = self._pend, bytearray()
+        elif buffered >= n:
+            out = self._pend[self._ppos:self._ppos + n]
+            self._ppos += n
+        else:
+            out = self._pend[self._ppos:] + self._mv[:n - buffered]
+            self._mv = self._mv[n - buffered:]
+            self._pend, self._ppos = bytearray(), 0
+        return out
+
+    def _keep_rest(self) -> None:
+        if self._ppos:
+            del self._pend[:self._ppos]
+            self._ppos = 0
+        if len(self._mv):
+            self._pend += self._mv
+        self._mv = memoryview(b"")
+
+    def push(self, data: bytes | bytearray | memoryview) -> list:
+        """Push the next bytes of the input; return the chunks they complete."""
+        if self._finished:
+            raise ValueError("the frame feed has ended")
+        self._mv = self._accept(data)
+        out: list = []
+        if not self._fb:
+            self._mv = memoryview(b"")
+            return out
+        if self._sample and self._file._calibration is None:
+            self._keep_rest()
+            if self._certain() < self._sample:
+                return out
+            self._calibrate(self._sample)
+        while self._certain() >= self._k:
+            out.append(self._emit(self._k))
+        self._keep_rest()
+        return out
+
+    # -- decode ------------------------------------------------------------------------
+    def _calibrate(self, n: int) -> None:
+        """The analog calibration from the first ``n`` frames (the sample every backend uses)."""
+        if self._file._calibration is not None:
+            return
+        recs = None
+        if n:
+            self._keep_rest()
+            recs = self._file._reader.records_from_bytes(bytes(self._pend[:n * self._fb]), n)
+        self._file._calibrate_from(recs)
+
+    def _emit(self, n: int):
+        data = self._take(n * self._fb)
+        chunk = self._file._chunk(self._lo, self._file._reader.records_from_bytes(data, n))
+        self._lo += n
+        return chunk
+
+    # -- the end -----------------------------------------------------------------------
+    def finish(self) -> list:
+        """The input has ended: the remaining whole frames (and the diagnostics of the end).
+
+        Strict mode raises :class:`TruncatedError` when declared frames are missing.
+        """
+        if self._finished:
+            return []
+        self._finished = True
+        self._mv = memoryview(b"")
+        if not self._fb:
+            return self._frames_without_bytes()
+        self._keep_rest()
+        have = len(self._pend)
+        whole = have // self._fb
+        if self._F is not None:
+            whole = min(whole, self._F - self._lo)
+        total = self._lo + whole
+        if self._F is None or total < self._F:
+            pad = _padding_frames(self._pend, self._d + self._lo * self._fb, total, self._fb,
+                                  self._d) if have else 0
+            if pad:
+                self._sink.report("BLOCK_PADDING", "end of data section",
+                                  f"{pad} trailing all-zero frame(s) of {self._fb} bytes lie "
+                                  "wholly inside the final 512-byte block of the stream: block "
+                                  f"padding, not frames (C3D-FORMAT.md 6.3); {total - pad} "
+                                  "frames", raw=total, chosen=total - pad,
+                                  severity=Severity.INFO, offset=self._d + (total - pad) * self._fb)
+                whole -= pad
+                total -= pad
+        if self._F is not None and total < self._F:
+            self._sink.report("TRUNCATED", "data section",
+                              f"the stream ended after {total} of {self._F} declared frames",
+                              raw=self._F, chosen=total, severity=Severity.ERROR,
+                              error=TruncatedError, offset=self._d + total * self._fb)
+        self._calibrate(min(self._sample, total))
+        out = []
+        while whole > 0:
+            n = min(self._k, whole)
+            out.append(self._emit(n))
+            whole -= n
+        if self._open_ended:
+            self._end_of_stream(have % self._fb)
+        self._pend = bytearray()
+        return out
+
+    def _end_of_stream(self, partial: int) -> None:
+        if partial:
+            self._sink.report("TRAILING_BYTES", "end of stream",
+                              f"{partial} bytes after the last whole frame",
+                              raw=partial, chosen="ignored", severity=Severity.INFO)
+        self._sink.report("FRAMES_FROM_STREAM", "frame count",
+                          f"no frame count stated (POINT:FRAMES saturated); the stream held "
+                          f"{self._lo} frames", raw=None, chosen=self._lo,
+                          severity=Severity.INFO)
+        self._file._count_from_stream(self._lo)
+
+    def _frames_without_bytes(self) -> list:
+        F = self._file.layout.frame_count
+        dtype = self._file._reader.dtype
+        out = [self._file._chunk(lo, np.zeros(min(self._k, F - lo), dtype=dtype))
+               for lo in range(0, F, self._k)]
+        self._lo = F
+        return out

@@ -1,0 +1,347 @@
+"""``c3dlazy.PushReader`` (issue 12 part 1): sans-IO, any split, one decode path with streams.
+
+* every corpus file, fed in random, block-sized and (small files) 1-byte pieces, gives the
+  chunks, frame count and diagnostics of ``iter_chunks`` over a non-seekable stream of the
+  same bytes, and the frame data of the buffer read;
+* hypothesis: generated files (an independent byte builder, every processor, both storages,
+  stated / truncated / saturated counts) in random splits: push == pull stream == buffer;
+* strict ``close()`` raises TruncatedError for missing frames; lenient returns the whole
+  frames present and records TRUNCATED;
+* ``ready`` and the metadata, ``verdict.validation_record`` / ``info_record`` on a reader;
+* the parse is attempted a bounded number of times (no re-parse per feed).
+"""
+
+from __future__ import annotations
+
+import random
+import struct
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import corpus_files, corpus_id, requires_corpus
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import c3dlazy
+from c3dlazy import verdict
+
+REPO = Path(__file__).resolve().parent.parent
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+from fuzz.promise import NonSeekable  # noqa: E402
+from fuzz.rawc3d import build_c3d, group_record, int_param, real_param  # noqa: E402
+
+FIELDS = ("points", "residuals", "camera_masks", "analogs")
+
+
+# --------------------------------------------------------------------------- helpers
+def push(data: bytes, pieces, mode: str = "lenient", k: int = 97, **kw):
+    """Feed ``data`` cut into ``pieces`` (sizes); return (reader, chunks, error code)."""
+    r = c3dlazy.PushReader(mode=mode, chunk_frames=k, **kw)
+    out = []
+    i = 0
+    try:
+        for n in pieces:
+            out += r.feed(data[i:i + n])
+            i += n
+        out += r.feed(data[i:])
+        out += r.close()
+    except c3dlazy.C3DError as exc:
+        return r, out, exc.code
+    return r, out, None
+
+
+def pull(data: bytes, mode: str = "lenient", k: int = 97, piece: int = 0, **kw):
+    """``iter_chunks`` over a non-seekable stream; return (file or None, chunks, error code)."""
+    out = []
+    try:
+        f = c3dlazy.open(NonSeekable(data, piece=piece), mode=mode, **kw)
+    except c3dlazy.C3DError as exc:
+        return None, out, exc.code
+    try:
+        for ch in f.iter_chunks(frames=k):
+            out.append(ch)
+    except c3dlazy.C3DError as exc:
+        return f, out, exc.code
+    return f, out, None
+
+
+def same_chunks(a, b, what: str = "") -> None:
+    assert [(c.start, c.stop) for c in a] == [(c.start, c.stop) for c in b], what
+    for x, y in zip(a, b, strict=True):
+        for name in FIELDS:
+            u, v = getattr(x, name), getattr(y, name)
+            assert u.shape == v.shape and u.dtype == v.dtype, f"{what} {name}"
+            np.testing.assert_array_equal(u, v, err_msg=f"{what} {name} frames {x.start}")
+
+
+def diags(reader) -> list[tuple[str, str]]:
+    return [(d.code, d.severity.value) for d in reader.diagnostics]
+
+
+def joined(chunks) -> dict[str, np.ndarray]:
+    return {k: np.concatenate([getattr(c, k) for c in chunks]) for k in FIELDS}
+
+
+def buffer_read(data: bytes, mode: str = "lenient", **kw):
+    with c3dlazy.open(data, mode=mode, **kw) as f:
+        return f.frame_count, {k: np.asarray(getattr(f, k)) for k in FIELDS}
+
+
+def assert_push_equals_pull(data: bytes, pieces, mode: str = "lenient", k: int = 97,
+                            what: str = "", **kw):
+    r, got, err = push(data, pieces, mode, k, **kw)
+    f, want, err2 = pull(data, mode, k, **kw)
+    assert err == err2, f"{what}: push {err}, stream {err2}"
+    same_chunks(got, want, what)
+    if f is not None:
+        assert r.ready
+        assert r.frame_count == f.frame_count, what
+        assert diags(r) == diags(f), what
+        assert r.frames_done == (want[-1].stop if want else 0)
+    return r, got, err
+
+
+def random_pieces(n: int, rng: random.Random, hi: int) -> list[int]:
+    out = []
+    while sum(out) < n:
+        out.append(rng.randint(1, hi))
+    return out
+
+
+# --------------------------------------------------------------------------- corpus
+CORPUS = corpus_files()
+
+
+@requires_corpus
+@pytest.mark.parametrize("path", CORPUS, ids=[corpus_id(p) for p in CORPUS])
+def test_corpus_file_push_equals_stream_and_buffer(path: Path) -> None:
+    data = path.read_bytes()
+    rng = random.Random(len(data))
+    splits = {"random": random_pieces(len(data), rng, 9000),
+              "blocks": [512] * (len(data) // 512)}
+    if len(data) <= 40_000:
+        splits["bytes"] = [1] * len(data)
+    results = []
+    for name, pieces in splits.items():
+        results.append(assert_push_equals_pull(data, pieces, what=f"{corpus_id(path)} {name}"))
+    r, got, err = results[0]
+    if err is None and got:
+        with c3dlazy.open(data, mode="lenient") as f:
+            lay = (f.layout.data_offset, f.layout.frame_bytes, f.frame_count)
+        _, want = buffer_read(data)
+        # a stream cannot always know what the size tells (data start or count conflicts
+        # that the file size settles): compare where both chose the same layout
+        if lay == (r.layout.data_offset, r.layout.frame_bytes, got[-1].stop):
+            for k, v in joined(got).items():
+                np.testing.assert_array_equal(v, want[k], err_msg=f"{corpus_id(path)} {k}")
+
+
+@requires_corpus
+@pytest.mark.parametrize("mode", ["strict", "lenient"])
+def test_corpus_both_modes_one_piece_and_tiny_pieces(mode: str) -> None:
+    for path in CORPUS[::7]:
+        data = path.read_bytes()
+        for pieces in ([len(data)], [13] * (len(data) // 13), [511, 1, 4096] * 3):
+            assert_push_equals_pull(data, pieces, mode=mode, k=64, what=corpus_id(path))
+
+
+# --------------------------------------------------------------------------- generated
+def build(P: int, A: int, S: int, F: int, *, fmt: str = "intel", storage: str = "float",
+          count: str = "stated", seed: int = 0, stored: int | None = None,
+          frames_param: int | None = None) -> tuple[bytes, np.ndarray, np.ndarray]:
+    """A file of F frames (``stored`` of them present) built from bytes, with the expected
+    points (frame, point, xyz) and raw analog values computed here, not by the reader."""
+    rng = np.random.default_rng(seed)
+    stored = F if stored is None else stored
+    order = ">" if fmt == "mips" else "<"
+    if storage == "float":
+        xyz = rng.uniform(-1000, 1000, (F, P, 3)).astype(np.float32)
+        ana = rng.uniform(-5, 5, (F * S, A)).astype(np.float32)
+    else:
+        xyz = rng.integers(-30000, 30000, (F, P, 3)).astype(np.float32)
+        ana = rng.integers(-30000, 30000, (F * S, A)).astype(np.float32)
+    if fmt == "dec":
+        storage = "int"   # the test builder has no vectorised DEC real encoder
+        xyz = np.round(xyz).clip(-30000, 30000)
+        ana = np.round(ana).clip(-30000, 30000)
+    word = "f" if storage == "float" else "h"
+    frames = []
+    for i in range(stored):
+        vals = []
+        for p in range(P):
+            vals += [*xyz[i, p].tolist(), 0.0]            # fourth word 0: valid, residual 0
+        vals += ana[i * S:(i + 1) * S].reshape(-1).tolist()
+        frames.append(struct.pack(f"{order}{len(vals)}{word}",
+                                  *(vals if word == "f" else [int(v) for v in vals])))
+    data = b"".join(frames)
+    scale = -1.0 if storage == "float" else 1.0
+    fp = F if frames_param is None else frames_param
+    last = F
+    if count == "saturated":
+        fp, last = -1, 65535
+    recs = [group_record("POINT", 1, fmt=fmt), int_param("USED", 1, P, fmt=fmt),
+            real_param("SCALE", 1, scale, fmt=fmt), real_param("RATE", 1, 100.0, fmt=fmt),
+            int_param("FRAMES", 1, fp, fmt=fmt),
+            group_record("ANALOG", 2, fmt=fmt), int_param("USED", 2, A, fmt=fmt),
+            real_param("RATE", 2, 100.0 * S, fmt=fmt)]
+    out = build_c3d(recs, fmt=fmt, points=P, analog=A * S, samples=S if A else 0, last=last,
+                    scale=scale, rate=100.0, data=data)
+    return out, xyz[:stored], ana[:stored * S]
+
+
+files = st.builds(
+    lambda P, A, S, F, fmt, storage, seed: (P, A, S, F, fmt, storage, seed),
+    st.integers(0, 4), st.integers(0, 3), st.integers(1, 3), st.integers(0, 40),
+    st.sampled_from(["intel", "dec", "mips"]), st.sampled_from(["int", "float"]),
+    st.integers(0, 2 ** 16))
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(spec=files, cuts=st.lists(st.integers(0, 1 << 20), max_size=30),
+       k=st.sampled_from([1, 2, 5, 97]), mode=st.sampled_from(["strict", "lenient"]),
+       count=st.sampled_from(["stated", "saturated", "truncated"]))
+def test_generated_files_any_split(spec, cuts, k, mode, count) -> None:
+    P, A, S, F, fmt, storage, seed = spec
+    if P == 0 and A == 0:
+        P = 1
+    stored = F if count != "truncated" else F // 2
+    data, xyz, _ = build(P, A, S, F, fmt=fmt, storage=storage, count=count, seed=seed,
+                         stored=stored)
+    points = sorted({c % (len(data) + 1) for c in cuts})
+    pieces = [b - a for a, b in zip([0, *points], points, strict=False) if b > a]
+    _, got, err = assert_push_equals_pull(data, pieces, mode=mode, k=k, what=str(spec))
+    if count == "truncated" and stored < F and mode == "strict":
+        # (no frame at all: the data start itself lies at the end of the input)
+        assert err == "TRUNCATED" or (stored == 0 and err == "DATA_START_INVALID")
+        return
+    assert err is None
+    n = stored
+    assert sum(len(c) for c in got) == n
+    if n:
+        pts = joined(got)["points"]
+        np.testing.assert_array_equal(pts, xyz)     # the values this test wrote
+        Fb, want = buffer_read(data, mode)
+        assert Fb == n
+        for name, v in joined(got).items():
+            np.testing.assert_array_equal(v, want[name])
+
+
+def test_one_byte_at_a_time_equals_one_piece() -> None:
+    data, xyz, _ = build(3, 2, 2, 30, storage="int", seed=5)
+    r1, a, _ = push(data, [1] * len(data))
+    _, b, _ = push(data, [len(data)])
+    same_chunks(a, b)
+    np.testing.assert_array_equal(joined(a)["points"], xyz)
+    assert r1.bytes_received == len(data) and r1.frames_done == 30
+
+
+# --------------------------------------------------------------------------- truncation
+@pytest.mark.parametrize("cut_frames", [0, 7, 18])
+def test_truncated_input(cut_frames: int) -> None:
+    # bigger than the 255-block window, so the size is unknown when the frames start
+    P, F = 8, 2400
+    data, xyz, _ = build(P, 0, 1, F, storage="int", seed=1)
+    fb = 4 * P * 2
+    d = len(data) - F * fb
+    cut = data[:d + cut_frames * 100 * fb + fb // 2]        # mid-frame
+    whole = cut_frames * 100
+    with pytest.raises(c3dlazy.TruncatedError):
+        r = c3dlazy.PushReader(mode="strict")
+        r.feed(cut)
+        r.close()
+    with pytest.raises(c3dlazy.TruncatedError):       # a failed reader stays failed
+        r.close()
+    r, got, err = push(cut, random_pieces(len(cut), random.Random(2), 3000))
+    assert err is None
+    assert sum(len(c) for c in got) == whole
+    if whole:
+        np.testing.assert_array_equal(joined(got)["points"], xyz[:whole])
+    trunc = [d for d in r.diagnostics if d.code == "TRUNCATED"]
+    # (a cut inside the window: the size is known when the layout is resolved, as for a file)
+    assert len(trunc) == 1 and trunc[0].chosen == whole and str(F) in trunc[0].message
+
+
+# --------------------------------------------------------------------------- metadata
+def test_ready_and_metadata_answer_as_on_c3dfile() -> None:
+    F = 4000
+    data, _, _ = build(2, 3, 2, F, storage="float", seed=3)
+    # parameters at block 2: ready once block 1 and the 255-block window have arrived
+    window = 512 + 255 * 512
+    assert len(data) > window
+    r = c3dlazy.PushReader()
+    assert not r.ready and r.diagnostics == []
+    with pytest.raises(c3dlazy.C3DError) as info:
+        r.frame_count  # noqa: B018
+    assert info.value.code == "NOT_READY"
+    assert r.feed(data[:300]) == [] and not r.ready
+    chunks = r.feed(data[300:window - 1])
+    assert not r.ready
+    chunks += r.feed(data[window - 1:window])
+    assert r.ready and r.frame_count == F
+    chunks += r.feed(data[window:])
+    chunks += r.close()
+    assert sum(len(c) for c in chunks) == F
+    with c3dlazy.open(data, mode="lenient") as f:
+        same_chunks(chunks, list(f.iter_chunks(frames=1024)))
+        for name in ("frame_count", "point_count", "analog_channel_count",
+                     "analog_samples_per_frame", "point_rate", "analog_rate", "first_frame",
+                     "storage", "processor", "point_labels", "analog_labels", "header",
+                     "raw_header", "point_units", "analog_units"):
+            assert getattr(r, name) == getattr(f, name), name
+        assert list(r.parameters) == list(f.parameters)
+        assert list(r.groups) == list(f.groups)
+        assert r["POINT:USED"] == f["POINT:USED"] and "ANALOG:RATE" in r
+        assert dict(r.interpretation)["frame_count"] == F
+        rec_r = verdict.validation_record("up.c3d", "lenient", r, r.frames_done, None, 0.5)
+        rec_f = verdict.validation_record("up.c3d", "lenient", f, F, None, 0.5)
+        assert rec_r == rec_f and rec_r["frames_read"] == F
+        info_r, info_f = verdict.info_record(r), verdict.info_record(f)
+        assert info_r["file"] == "<push>"
+        for rec in (info_r, info_f):
+            rec.pop("file")
+            rec.pop("interpretation")   # a stream cannot check the count against a size
+        assert info_r == info_f
+    s, _, _ = pull(data, k=1024)      # the same bytes as a non-seekable stream: all equal
+    assert verdict.info_record(r)["interpretation"] == verdict.info_record(s)["interpretation"]
+    assert "ready" not in repr(r) and "closed" in repr(r)
+    with pytest.raises(ValueError):
+        r.feed(b"more")
+
+
+def test_not_c3d_and_too_short() -> None:
+    r = c3dlazy.PushReader()
+    with pytest.raises(c3dlazy.NotC3DError):
+        r.feed(b"\x02\x11" + bytes(600))
+    with pytest.raises(c3dlazy.NotC3DError):           # a failed reader stays failed
+        r.feed(b"x")
+    for head in (b"", b"\x02\x50", b"\x02\x50" + bytes(300)):
+        r = c3dlazy.PushReader()
+        assert r.feed(head) == []
+        with pytest.raises(c3dlazy.C3DError) as info:
+            r.close()
+        assert info.value.code == "FILE_TOO_SMALL"
+
+
+def test_bad_arguments() -> None:
+    with pytest.raises(ValueError):
+        c3dlazy.PushReader(mode="loose")
+    with pytest.raises(ValueError):
+        c3dlazy.PushReader(chunk_frames=0)
+
+
+def test_parse_is_attempted_a_bounded_number_of_times(monkeypatch) -> None:
+    import c3dlazy.push as push_mod
+    calls = []
+    real = push_mod.parse
+
+    def counting(*a, **kw):
+        calls.append(1)
+        return real(*a, **kw)
+    monkeypatch.setattr(push_mod, "parse", counting)
+    data, _, _ = build(4, 1, 1, 5000, storage="int", seed=4)     # ~200 KB
+    _, got, err = push(data, [1] * len(data))
+    assert err is None and sum(len(c) for c in got) == 5000
+    assert len(calls) <= 4, f"{len(calls)} parse attempts for {len(data)} one-byte feeds"
