@@ -534,6 +534,14 @@ class C3DFile:
         units = self._index.strings("POINT:UNITS")
         return units[0] if units else ""
 
+    def to_dataframe(self, what: str = "points", frames: Any = None,
+                     labels: Any = None) -> Any:
+        """A pandas DataFrame of ``"points"``, ``"residuals"`` or ``"analogs"`` (needs the
+        ``[pandas]`` extra); reads only ``frames`` and decodes only ``labels``. See
+        :func:`c3dlazy.integrations.pandas.to_dataframe`."""
+        from .integrations.pandas import to_dataframe  # optional extra: imported on use
+        return to_dataframe(self, what, frames=frames, labels=labels)
+
     def __repr__(self) -> str:
         state = "closed " if self._closed else ""
         return (f"<{state}C3DFile {self.name!r} {self.processor}/{self.storage} "
