@@ -46,6 +46,7 @@ class RecordingSource:
     def __init__(self, inner) -> None:
         self._inner = inner
         self.reads: list[tuple[int, int]] = []
+        self.closed = False
 
     def read(self, offset: int, n: int, what: str = "bytes"):
         self.reads.append((offset, n))
@@ -54,6 +55,10 @@ class RecordingSource:
     def view(self, offset: int, n: int, what: str = "bytes"):
         self.reads.append((offset, n))
         return self._inner.view(offset, n, what)
+
+    def close(self) -> None:
+        self.closed = True
+        self._inner.close()
 
     def __getattr__(self, name: str):
         return getattr(self._inner, name)
