@@ -52,7 +52,8 @@ def child(args: argparse.Namespace) -> None:
     t = time.perf_counter()
     with Writer(args.out, n_points=P, n_analog=A, analog_samples_per_frame=S,
                 point_rate=100.0, storage=args.storage, scale=0.1 if args.storage == "int"
-                else None, processor=args.processor) as w:
+                else None, processor=args.processor,
+                analog_scale=1000.0 / 32000 if args.storage == "int" else None) as w:
         for pts, an in generator():
             w.write_frames(pts, analogs=an)
     elapsed = time.perf_counter() - t

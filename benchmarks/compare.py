@@ -39,7 +39,8 @@ def make_file(path: Path, kind: str, mb: int, points: int = 50, channels: int = 
     chunk = 20_000
     with c3dlazy.Writer(path, n_points=points, n_analog=channels,
                         analog_samples_per_frame=samples, point_rate=100.0, storage=storage,
-                        scale=0.1 if storage == "int" else -1.0, processor=proc) as w:
+                        scale=0.1 if storage == "int" else -1.0, processor=proc,
+                        raw_analogs=True) as w:           # ADC-like codes, as stored
         for lo in range(0, frames, chunk):
             n = min(chunk, frames - lo)
             pts = rng.uniform(-2000, 2000, (n, points, 3)).astype(np.float32)

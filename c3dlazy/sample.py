@@ -29,7 +29,7 @@ def sample_arrays() -> tuple[np.ndarray, np.ndarray]:
     pts = (base[None, :, :] + move[:, None, :]).astype(np.float32)
     pts[50:58, 4] = np.nan
     ta = np.arange(n * SAMPLES_PER_FRAME) / (RATE * SAMPLES_PER_FRAME)
-    # integer storage keeps analog samples as 16-bit codes: use integral ADC-like values
+    # integral ADC-like codes, written as they are (raw_analogs, SCALE 1, OFFSET 0)
     analogs = np.round(np.stack([2000 * ta, 500 * np.sin(2 * np.pi * 10 * ta)],
                                 axis=1)).astype(np.float32)
     return pts, analogs
@@ -41,7 +41,7 @@ def make_sample(path: str | Path = SAMPLE_PATH) -> Path:
     pts, analogs = sample_arrays()
     write(path, pts, analogs=analogs, point_rate=RATE, analog_rate=RATE * SAMPLES_PER_FRAME,
           point_labels=LABELS, analog_labels=["RAMP", "SINE"], storage="int", scale=0.1,
-          processor="intel", events=[("RHS", 0.3, True), ("LHS", 0.8, True)])
+          processor="intel", events=[("RHS", 0.3, True), ("LHS", 0.8, True)], raw_analogs=True)
     return Path(path)
 
 

@@ -56,9 +56,21 @@ class C3DSample:
     points: np.ndarray          # (F, P, 3) float64 as written (NaN = invalid)
     residuals: np.ndarray       # (F, P) expected reader residuals (NaN where invalid)
     camera_masks: np.ndarray    # (F, P) uint8, 0 where invalid
-    analogs: np.ndarray         # (F*S, A) stored == calibrated values
+    analogs: np.ndarray         # (F*S, A) physical values (stored codes if raw_analogs)
     kwargs: dict[str, Any] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)   # EXTRA group values written
+
+    @property
+    def analog_tolerance(self) -> np.ndarray:
+        """Per-channel allowed analog error: 0 for float storage and stored codes; for
+        physical values in integer storage one step of the channel's range (extended to
+        include zero) over 65535 codes, plus float32 rounding of the reader's result."""
+        a = self.analogs
+        if self.storage == "float" or self.kwargs.get("raw_analogs") or not a.size:
+            return np.zeros(a.shape[1])
+        span = np.maximum(a.max(axis=0), 0) - np.minimum(a.min(axis=0), 0)
+        tiny = float(np.finfo(np.float32).tiny)        # the smallest float32 SCALE
+        return span / 65535 + np.abs(a).max(axis=0) * 2.0 ** -21 + tiny
 
     @property
     def storage(self) -> str:
@@ -94,7 +106,12 @@ class C3DSample:
         assert np.array_equal(np.asarray(f.camera_masks[:]), self.camera_masks)
         an = np.asarray(f.analogs[:], dtype=np.float64)
         assert an.shape == self.analogs.shape, (an.shape, self.analogs.shape)
-        assert np.array_equal(an, self.analogs)
+        tol = self.analog_tolerance
+        if not tol.any():
+            assert np.array_equal(an, self.analogs)
+        elif an.size:
+            err = np.abs(an - self.analogs).max(axis=0)
+            assert np.all(err <= tol), (err, tol)
         labels = self.kwargs.get("point_labels")
         if labels is not None:
             assert f.point_labels == list(labels)
@@ -187,9 +204,15 @@ def write_kwargs(draw, *, max_points: int = 6, max_analog: int = 4, max_frames: 
     masks = draw(hnp.arrays(np.uint8, (F, P), elements=st.integers(0, 127)))
     exp_res = np.where(invalid, np.nan, residuals)
     exp_masks = np.where(invalid, 0, masks).astype(np.uint8)
-    if storage == "int":
+    raw_analogs = storage == "int" and draw(st.booleans())
+    if raw_analogs:               # stored codes, written as they are
         analogs = draw(hnp.arrays(np.int64, (F * S, A), elements=st.integers(-32768, 32767)))
         analogs = analogs.astype(np.float64)
+    elif storage == "int":        # physical values: the writer picks SCALE/OFFSET per channel
+        level = draw(st.sampled_from([0.0, 1.0, -250.0, 1e4]))
+        spread = draw(st.sampled_from([0.0, 1e-3, 1.0, 1e3, 1e6]))
+        analogs = level + draw(hnp.arrays(np.float64, (F * S, A), elements=st.floats(
+            -spread, spread, allow_nan=False, allow_subnormal=False)))
     else:
         analogs = draw(hnp.arrays(np.float32, (F * S, A), elements=st.floats(
             -2.0 ** 100, 2.0 ** 100, width=32, allow_subnormal=False))).astype(np.float64)
@@ -197,6 +220,8 @@ def write_kwargs(draw, *, max_points: int = 6, max_analog: int = 4, max_frames: 
                                   analogs=analogs, point_rate=rate, storage=storage,
                                   scale=scale, processor=processor,
                                   analog_samples_per_frame=S)
+    if raw_analogs:
+        kwargs["raw_analogs"] = True
     if draw(st.booleans()):
         kwargs["point_labels"] = draw(st.lists(_NAME, min_size=P, max_size=P))
     if draw(st.booleans()):

@@ -37,11 +37,17 @@ Data (5.1-5.5)
   means 0. Camera masks ``(F, P)`` are 0-127.
 * integer files also get ``ANALOG:FORMAT = "SIGNED"`` (unless the caller gives
   ``"UNSIGNED"``, which allows samples 0..65535).
-* analogs ``(F*S, A)`` are the **stored raw values**. Unless the caller gives
-  ``ANALOG:SCALE``/``OFFSET``/``GEN_SCALE`` in ``parameters``, the writer
-  stores ``SCALE = 1``, ``OFFSET = 0``, ``GEN_SCALE = 1`` so stored ==
-  calibrated. Integer storage rounds them to int16 (uint16 when
-  ``ANALOG:FORMAT = "UNSIGNED"``).
+* analogs ``(F*S, A)`` are **physical values** (what ``f.analogs`` returns);
+  stored = ``value / (SCALE[c] * GEN_SCALE) + OFFSET[c]`` (5.5). Float
+  storage: ``SCALE = 1``, ``OFFSET = 0``, ``GEN_SCALE = 1`` unless given
+  (``analog_scale=``, ``analog_offset=``, ``gen_scale=``). Integer storage:
+  :func:`write` picks per-channel SCALE/OFFSET so each channel uses the 16-bit
+  range (:mod:`c3dlazy.analog_encoding`); :class:`Writer` (which cannot see the
+  data in advance) needs ``analog_scale=``. Codes are int16 (uint16 when
+  ``ANALOG:FORMAT = "UNSIGNED"``); a value that is not finite or whose code
+  falls outside raises ``ValueError`` naming the channel and sample.
+  ``raw_analogs=True`` writes the given values as the stored codes/reals.
+  More than 255 channels continue in ``SCALE2``/``OFFSET2``... (8.1).
 
 Streaming
 ---------
@@ -62,6 +68,7 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
+from . import analog_encoding
 from .numbers import FORMATS, NumberFormat
 
 __all__ = ["GroupSpec", "HeaderEventSpec", "ParamSpec", "Writer", "copy", "write"]
@@ -76,6 +83,7 @@ _MANAGED = {
     ("POINT", "USED"), ("POINT", "FRAMES"), ("POINT", "DATA_START"), ("POINT", "SCALE"),
     ("POINT", "RATE"), ("POINT", "LONG_FRAMES"), ("POINT", "LABELS"),
     ("ANALOG", "USED"), ("ANALOG", "LABELS"),
+    ("ANALOG", "SCALE"), ("ANALOG", "OFFSET"), ("ANALOG", "GEN_SCALE"),
     ("TRIAL", "ACTUAL_START_FIELD"), ("TRIAL", "ACTUAL_END_FIELD"),
 }
 
@@ -392,7 +400,8 @@ class Writer:
                  events: Iterable[Any] | None = None, point_labels: Sequence[str] | None = None,
                  analog_labels: Sequence[str] | None = None, n_frames: int | None = None,
                  first_frame: int = 1, long_frames: bool = False, max_gap: int = 0,
-                 pad: bool = True) -> None:
+                 pad: bool = True, analog_scale: Any = None, analog_offset: Any = None,
+                 gen_scale: float | None = None, raw_analogs: bool = False) -> None:
         if processor not in FORMATS:
             raise ValueError(f"processor must be one of {sorted(FORMATS)}, not {processor!r}")
         if storage not in ("float", "int"):
@@ -450,6 +459,10 @@ class Writer:
         fmtp = self._user_value("ANALOG", "FORMAT")
         if isinstance(fmtp, str) and fmtp.strip().upper() == "UNSIGNED":
             self._analog_unsigned = True
+        self.raw_analogs = bool(raw_analogs)
+        self.analog_calibration = analog_encoding.resolve(
+            None, self.A, storage=storage, raw=self.raw_analogs, scale=analog_scale,
+            offset=analog_offset, gen_scale=gen_scale, unsigned=self._analog_unsigned)
 
         self.frames = 0
         self._closed = False
@@ -498,6 +511,7 @@ class Writer:
         first = self.first_frame
         last = first + frames - 1
         A = self.A
+        cal = self.analog_calibration
         std: dict[str, dict[str, Any]] = {
             "POINT": {
                 "USED": ParamSpec(np.int64(self.P), "int", "Number of points per frame", True),
@@ -517,9 +531,10 @@ class Writer:
                 "USED": ParamSpec(np.int64(A), "int", "Number of analog channels", True),
                 "RATE": ParamSpec(np.float32(self.analog_rate), "float",
                                   "Analog sample rate (Hz)", True),
-                "GEN_SCALE": ParamSpec(np.float32(1.0), "float", "General analog scale"),
-                "SCALE": ParamSpec(np.ones(A, np.float32), "float", "Analog channel scales"),
-                "OFFSET": ParamSpec(np.zeros(A, np.int64), "int", "Analog channel offsets"),
+                "GEN_SCALE": ParamSpec(np.float32(cal.gen_scale), "float",
+                                       "General analog scale"),
+                "SCALE": ParamSpec(cal.scale, "float", "Analog channel scales"),
+                "OFFSET": ParamSpec(cal.offset, "int", "Analog channel offsets"),
                 "UNITS": ParamSpec(["V"] * A, "char", "Analog units"),
                 "LABELS": ParamSpec(self._analog_labels, "char", "Analog labels"),
                 "DESCRIPTIONS": ParamSpec([""] * A, "char", "Analog descriptions"),
@@ -624,7 +639,7 @@ class Writer:
             an = np.asarray(analogs, dtype=np.float64)
             if an.shape != (n * S, A):
                 raise ValueError(f"analogs must have shape ({n * S}, {A}), not {an.shape}")
-            an = an.reshape(n, S * A)
+            an = self._stored_analogs(an).reshape(n, S * A)
         else:
             an = np.zeros((n, 0))
         if self.storage == "int":
@@ -635,19 +650,31 @@ class Writer:
             block = np.empty((n, P, 4), np.int64)
             block[..., :3] = q
             block[..., 3] = w4
-            aq = np.round(an)
-            lo, hi = (0, 65535) if self._analog_unsigned else (-32768, 32767)
-            if aq.size and (not np.all(np.isfinite(aq)) or aq.min() < lo or aq.max() > hi):
-                raise ValueError(f"integer analog samples must lie in {lo}..{hi}")
-            words = np.concatenate([block.reshape(n, 4 * P), aq.astype(np.int64)], axis=1)
+            words = np.concatenate([block.reshape(n, 4 * P), an.astype(np.int64)], axis=1)
             return _u16_bytes(self.fmt, words)
         block = np.empty((n, P, 4), np.float32)
         block[..., :3] = np.where(invalid[..., None], 0.0, pts)
         block[..., 3] = w4
-        if an.size and not np.all(np.isfinite(an)):
-            raise ValueError("analog samples must be finite")
         words = np.concatenate([block.reshape(n, 4 * P), an.astype(np.float32)], axis=1)
         return self.fmt.encode_reals(words)
+
+    def _stored_analogs(self, values: np.ndarray) -> np.ndarray:
+        """(n*S, A) caller values -> the values to store (codes for integer storage)."""
+        first = self.frames * self.S
+        analog_encoding.check_finite(values, first)
+        if not self.raw_analogs:
+            return analog_encoding.encode_physical(
+                values, self.analog_calibration, storage=self.storage,
+                unsigned=self._analog_unsigned, first_sample=first)
+        if self.storage == "float":
+            return values
+        lo, hi = (0, 65535) if self._analog_unsigned else (-32768, 32767)
+        bad = (values != np.round(values)) | (values < lo) | (values > hi)
+        if bad.any():
+            row, col = np.argwhere(bad)[0]
+            raise ValueError(f"raw analog channel {int(col)} sample {first + int(row)} is "
+                             f"{values[row, col]:g}; integer codes must be integers in {lo}..{hi}")
+        return values
 
     def write_frames(self, points: Any = None, residuals: Any = None, camera_masks: Any = None,
                      analogs: Any = None) -> int:
@@ -696,6 +723,17 @@ class Writer:
         self.close()
 
 
+def _user_format(parameters: Mapping[str, Any] | None) -> Any:
+    """The caller's ``ANALOG:FORMAT`` value (or None), looked up case-insensitively."""
+    for gname, g in (parameters or {}).items():
+        if gname.upper() == "ANALOG":
+            params = g.params if isinstance(g, GroupSpec) else g
+            for pname, v in params.items():
+                if pname.upper() == "FORMAT":
+                    return v.value if isinstance(v, ParamSpec) else v
+    return None
+
+
 def _chunk_frames(frame_values: int, target_bytes: int = 8 << 20) -> int:
     return max(1, target_bytes // max(1, frame_values * 8))
 
@@ -705,14 +743,23 @@ def write(target: Any, points: Any = None, *, residuals: Any = None, camera_mask
           analog_labels: Sequence[str] | None = None, point_rate: float,
           analog_rate: float | None = None, storage: str = "float", scale: float | None = None,
           processor: str = "intel", parameters: Mapping[str, Any] | None = None,
-          events: Iterable[Any] | None = None, **options: Any) -> None:
+          events: Iterable[Any] | None = None, analog_scale: Any = None,
+          analog_offset: Any = None, gen_scale: float | None = None, raw_analogs: bool = False,
+          **options: Any) -> None:
     """Write a whole capture. See the module documentation for the encoding rules.
 
     ``points`` ``(F, P, 3)`` (NaN = invalid; may be ``None`` for analog-only
-    files), ``analogs`` ``(F*S, A)`` stored values. Integer storage without a
-    ``scale`` picks ``max|x| / 32000``. Extra ``options`` go to :class:`Writer`
+    files), ``analogs`` ``(F*S, A)`` physical values (what ``f.analogs``
+    returns; stored codes with ``raw_analogs=True``). Integer storage without a
+    ``scale`` picks ``max|x| / 32000``; without ``analog_scale`` it picks
+    per-channel ``ANALOG:SCALE``/``OFFSET`` from the data
+    (:mod:`c3dlazy.analog_encoding`). Extra ``options`` go to :class:`Writer`
     (``first_frame``, ``long_frames``, ``max_gap``, ``pad``,
     ``analog_samples_per_frame``).
+
+    Raises ``ValueError``/``TypeError`` for arguments the format cannot hold
+    (wrong shapes, values out of range, non-finite analog values with integer
+    storage - naming the channel and sample).
     """
     pts = None if points is None else np.asarray(points)
     an = None if analogs is None else np.asarray(analogs)
@@ -743,11 +790,18 @@ def write(target: Any, points: Any = None, *, residuals: Any = None, camera_mask
         m = float(np.nanmax(np.abs(np.where(np.isfinite(pts), pts, np.nan)))) \
             if pts is not None and pts.size and np.isfinite(pts).any() else 0.0
         scale = m / 32000.0 if m > 0 else 0.1
+    unsigned = isinstance(_user_format(parameters), str) and \
+        _user_format(parameters).strip().upper() == "UNSIGNED"
+    cal = analog_encoding.resolve(
+        None if an is None else np.asarray(an, dtype=np.float64), A, storage=storage,
+        raw=raw_analogs, scale=analog_scale, offset=analog_offset, gen_scale=gen_scale,
+        unsigned=unsigned)
     with Writer(target, n_points=P, n_analog=A, analog_samples_per_frame=S,
                 analog_rate=analog_rate, point_rate=point_rate, storage=storage, scale=scale,
                 processor=processor, parameters=parameters, events=events,
                 point_labels=point_labels, analog_labels=analog_labels, n_frames=F,
-                **options) as w:
+                analog_scale=cal.scale, analog_offset=cal.offset, gen_scale=cal.gen_scale,
+                raw_analogs=raw_analogs, **options) as w:
         step = _chunk_frames(4 * P + A * w.S)
         for i in range(0, F, step):
             j = min(F, i + step)

@@ -34,7 +34,7 @@ def _sample(P=3, F=12, A=2, S=2, storage="float", processor="intel", seed=0, **k
     if storage == "int":
         scale = 0.1
         pts = rng.uniform(-3000, 3000, (F, P, 3))
-        an = rng.integers(-32768, 32768, (F * S, A)).astype(np.float64)
+        an = rng.normal(0, 2, (F * S, A))                 # volts: the writer picks SCALE
     else:
         scale = -0.1
         pts = rng.normal(0, 500, (F, P, 3)).astype(np.float32).astype(np.float64)
@@ -71,9 +71,13 @@ def test_roundtrip_each_processor(processor, storage):
         _no_warnings(f)
         assert f.processor == processor
         assert f["POINT:SCALE"] == pytest.approx(abs(s.scale) * (1 if storage == "int" else -1))
-        assert f["ANALOG:SCALE"].tolist() == [1.0, 1.0]
-        assert f["ANALOG:OFFSET"].tolist() == [0, 0]
         assert float(f["ANALOG:GEN_SCALE"]) == 1.0
+        if storage == "float":
+            assert f["ANALOG:SCALE"].tolist() == [1.0, 1.0]
+            assert f["ANALOG:OFFSET"].tolist() == [0, 0]
+        else:     # each channel spans (nearly) the whole 16-bit range
+            raw = np.asarray(f.raw_analogs[:], dtype=np.int64)
+            assert np.all(raw.max(axis=0) - raw.min(axis=0) >= 65000)
         assert f.analog_rate == 200.0
 
 
@@ -97,6 +101,9 @@ def test_streamed_chunks_equal_one_shot(data):
     F, P = pts.shape[:2]
     A = an.shape[1]
     sizes = data.draw(chunk_sizes(F))
+    with _open(one.getvalue()) as f:    # the streaming writer is given the calibration
+        kwargs["analog_scale"] = f.parameter_index.numbers("ANALOG:SCALE")
+        kwargs["analog_offset"] = f.parameter_index.numbers("ANALOG:OFFSET")
     out = io.BytesIO()
     with Writer(out, n_points=P, n_analog=A, analog_samples_per_frame=S, **kwargs) as w:
         i = 0
@@ -218,9 +225,8 @@ def test_300_points_and_300_channels(processor):
     offsets = np.arange(A) - 100
     out = io.BytesIO()
     write(out, pts, analogs=an, point_labels=labels, analog_labels=alabels, point_rate=50.0,
-          processor=processor,
-          parameters={"ANALOG": {"SCALE": scales, "OFFSET": offsets,
-                                 "UNITS": ["V"] * 200 + ["N"] * 100}})
+          processor=processor, raw_analogs=True, analog_scale=scales, analog_offset=offsets,
+          parameters={"ANALOG": {"UNITS": ["V"] * 200 + ["N"] * 100}})
     with _open(out.getvalue()) as f:
         assert f.point_count == P and f.analog_channel_count == A
         assert f.point_labels == labels
@@ -268,7 +274,8 @@ def test_int_storage_auto_scale_and_limits():
     with pytest.raises(ValueError, match="0..255"):
         write(io.BytesIO(), pts, residuals=[[300.0]], point_rate=10.0)
     with pytest.raises(ValueError, match="-32768..32767"):
-        write(io.BytesIO(), pts, analogs=[[40000.0]], point_rate=10.0, storage="int", scale=1)
+        write(io.BytesIO(), pts, analogs=[[40000.0]], point_rate=10.0, storage="int", scale=1,
+              raw_analogs=True)
 
 
 # -- parameters ---------------------------------------------------------------------------
@@ -328,7 +335,8 @@ def test_parameter_types_dims_descriptions():
 
 def test_managed_parameters_rejected():
     for g, p in (("POINT", "FRAMES"), ("point", "used"), ("POINT", "DATA_START"),
-                 ("TRIAL", "ACTUAL_END_FIELD"), ("ANALOG", "USED")):
+                 ("TRIAL", "ACTUAL_END_FIELD"), ("ANALOG", "USED"), ("ANALOG", "SCALE"),
+                 ("analog", "offset"), ("ANALOG", "GEN_SCALE")):
         with pytest.raises(ValueError, match="written by the writer"):
             write(io.BytesIO(), np.zeros((1, 1, 3)), point_rate=1.0, parameters={g: {p: 1}})
 
@@ -516,7 +524,8 @@ def test_full_range_signed_analogs_lenient():
     # ANALOG:FORMAT = SIGNED is written, so no unsigned heuristic may fire (7.2)
     an = np.array([[32000.0], [-32000.0], [32000.0], [-32000.0]])
     out = io.BytesIO()
-    write(out, np.zeros((4, 1, 3)), analogs=an, point_rate=10.0, storage="int", scale=1.0)
+    write(out, np.zeros((4, 1, 3)), analogs=an, point_rate=10.0, storage="int", scale=1.0,
+          raw_analogs=True)
     with _open(out.getvalue(), "lenient") as f:
         assert f["ANALOG:FORMAT"] == "SIGNED"
         assert np.array_equal(np.asarray(f.analogs[:]), an)
