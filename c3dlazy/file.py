@@ -543,6 +543,18 @@ class C3DFile:
                 f"params={len(self.parameters)} diagnostics={len(self._sink)}>")
 
 
+def _peek(src, size: int | None):
+    """At most one block of a source of known size, for the layout's padding rules."""
+    if size is None or isinstance(src, StreamSource):
+        return None
+
+    def peek(offset: int, n: int) -> bytes:
+        if not (0 <= n <= BLOCK and offset >= 0 and offset + n <= size):
+            raise ValueError(f"peek({offset}, {n}) outside the final block")
+        return bytes(src.read(offset, n, "block padding"))
+    return peek
+
+
 def open(source: SourceLike, mode: str = "strict", limits: Limits | None = None, *,
          backend: str | None = None, unsigned: bool | None = None) -> C3DFile:
     """Open a C3D file from a path, a bytes-like object or a binary file object.
@@ -584,7 +596,8 @@ def open(source: SourceLike, mode: str = "strict", limits: Limits | None = None,
             header, fmt, psh = read_header(src, sink)
             index = _read_parameters(src, header, psh, fmt, sink, limits)
             size = src.size
-            layout, interp = resolve_layout(header, index, fmt, size, sink, limits, engine)
+            layout, interp = resolve_layout(header, index, fmt, size, sink, limits, engine,
+                                            peek=_peek(src, size))
             return C3DFile(src, owns, header, fmt, index, layout, interp, sink, engine,
                            limits, str(name))
     except C3DError:

@@ -9,6 +9,7 @@ diagnostics. All arithmetic is in Python ints.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -28,7 +29,12 @@ from .numbers import FORMATS, NumberFormat
 from .parameters import Parameter, ParameterIndex
 from .unsigned import UnsignedEngine
 
-__all__ = ["FrameLayout", "resolve_layout"]
+__all__ = ["FrameLayout", "Peek", "padding_frames", "resolve_layout"]
+
+#: ``peek(offset, n)``: ``n`` (<= 512) bytes of the source at ``offset``, for the two rules
+#: that need data bytes (block padding, 6.3; trailing bytes, 5.6). The caller owns the
+#: source; the layout only asks.
+Peek = Callable[[int, int], bytes]
 
 #: numpy describes one frame record with a dtype whose size must fit a C int; no real
 #: frame comes near it (65535 points and 65535 x 65535 analog values would be 17 GB)
@@ -187,6 +193,7 @@ class _Ctx:
     engine: UnsignedEngine
     limits: Limits
     interp: dict[str, Any] = field(default_factory=dict)
+    peek: Peek | None = None
 
 
 def _fits(size: int | None, d_block: int, fb: int, frames: int | None) -> tuple[bool, int]:
@@ -451,8 +458,8 @@ def _frame_count(c: _Ctx, cands: dict[str, int], order: list[str], finfo: dict[s
     file holds (``None`` when unknown: a stream, or frames without bytes).
     """
     sink, size, limits = c.sink, c.size, c.limits
+    start = (d_block - 1) * BLOCK if d_block else 0
     if d_block:
-        start = (d_block - 1) * BLOCK
         cap = None if not fb or size is None else max(0, size - start) // fb
     else:
         cap = 0 if fb else None
@@ -497,21 +504,113 @@ def _frame_count(c: _Ctx, cands: dict[str, int], order: list[str], finfo: dict[s
     if fitting:
         return cands[fitting[0]], fitting[0], cap
     if finfo.get("frames_saturated") and not any(k in cands for k in ("long", "trial", "frames")):
+        F = _without_padding(c, cap, start, fb, "the file size, POINT:FRAMES saturated")
         sink.report("FRAMES_SATURATED", "POINT:FRAMES",
                     f"POINT:FRAMES = -1 (saturated) with header last frame 65535; the file "
-                    f"holds {cap} frames", raw=-1, chosen=cap, severity=Severity.INFO)
-        return cap, "file size (POINT:FRAMES saturated)", cap
+                    f"holds {F} frames", raw=-1, chosen=F, severity=Severity.INFO)
+        return F, "file size (POINT:FRAMES saturated)", cap
     if order:
         sink.report("TRUNCATED", "data section",
                     f"the file holds {cap} whole frames; the smallest declared count is "
                     f"{min(cands.values())}", raw=cands, chosen=cap, severity=Severity.ERROR,
                     error=TruncatedError, offset=(d_block - 1) * BLOCK + cap * fb)
-        return cap, "file size (truncated)", cap
+        return _without_padding(c, cap, start, fb, "the file size, truncated"), \
+            "file size (truncated)", cap
+    F = _without_padding(c, cap, start, fb, "the file size, no count stated")
     if cap:
         sink.report("FRAMES_FROM_SIZE", "frame count",
-                    f"no frame count stated; {cap} frames fit the file", raw=None,
-                    chosen=cap, severity=Severity.INFO)
-    return cap, "file size", cap
+                    f"no frame count stated; {F} frames fit the file", raw=None,
+                    chosen=F, severity=Severity.INFO)
+    return F, "file size", cap
+
+
+def padding_frames(tail: bytes | bytearray | memoryview, tail_start: int, frames: int,
+                   frame_bytes: int, data_offset: int) -> int:
+    """How many of the last ``frames`` frames are block padding (C3D-FORMAT.md 6.3, 5.6).
+
+    Pure: it looks only at the bytes it is given. ``tail`` holds the bytes
+    ``[tail_start, end)`` where ``end = tail_start + len(tail)`` is the end of the
+    file or of the stream; pass at least the final 512-byte block. Frame ``k`` spans
+    ``[data_offset + k*frame_bytes, ... + frame_bytes)``; ``frames`` are the whole
+    frames that fit before ``end`` (a count taken from the size). Counting back from
+    the last frame, a frame is padding when
+
+    * ``end`` is a multiple of 512 (the data were padded to a block at all),
+    * the frame lies wholly inside the final block ``[end - 512, end)``, and
+    * every one of its bytes is zero.
+
+    The first frame that breaks a condition stops the count. Only apply this to a
+    count that came from the size ("whole frames that fit" or "until the stream
+    ends"); a count some other source states is never changed by padding.
+    """
+    if frames <= 0 or frame_bytes <= 0 or len(tail) == 0:
+        return 0
+    end = tail_start + len(tail)
+    if end % 512:
+        return 0
+    first_allowed = max(end - 512, tail_start, data_offset)
+    mv = memoryview(tail)
+    count = 0
+    for k in range(frames - 1, -1, -1):
+        lo = data_offset + k * frame_bytes
+        hi = lo + frame_bytes
+        if lo < first_allowed or hi > end:
+            break
+        chunk = mv[lo - tail_start:hi - tail_start]
+        if chunk.tobytes().count(0) != frame_bytes:
+            break
+        count += 1
+    return count
+
+
+def _without_padding(c: _Ctx, frames: int, start: int, fb: int, rule: str) -> int:
+    """``frames`` (a count taken from the size) minus the block-padding frames, reported."""
+    size = c.size
+    if c.peek is None or size is None or not frames or not fb or size % BLOCK:
+        return frames
+    lo = max(start, size - BLOCK)
+    if lo >= size:
+        return frames
+    k = padding_frames(c.peek(lo, size - lo), lo, frames, fb, start)
+    if k:
+        c.sink.report("BLOCK_PADDING", "end of data section",
+                      f"{k} trailing all-zero frame(s) of {fb} bytes lie wholly inside the "
+                      f"final 512-byte block: block padding, not frames (C3D-FORMAT.md 6.3, "
+                      f"count from {rule}); {frames - k} frames", raw=frames,
+                      chosen=frames - k, severity=Severity.INFO,
+                      offset=start + (frames - k) * fb)
+        c.interp["padding_frames"] = k
+    return frames - k
+
+
+def _report_trailing(c: _Ctx, end: int) -> None:
+    """Bytes after the last frame: zero padding to the next block is the normal layout (5.6).
+
+    Reported (INFO) are only the bytes beyond that padding, and padding that is not zero.
+    """
+    size = c.size
+    if size is None or size <= end:
+        return
+    padded_end = -(-end // BLOCK) * BLOCK
+    pad = min(size, padded_end) - end
+    beyond = size - max(end, padded_end)
+    nonzero = 0
+    if pad and c.peek is not None:
+        tail = c.peek(end, pad)
+        nonzero = len(tail) - tail.count(0)
+    if nonzero:
+        c.sink.report("TRAILING_BYTES", "end of file",
+                      f"the {pad} padding bytes after the last frame hold {nonzero} non-zero "
+                      "bytes", raw=pad, chosen="ignored", severity=Severity.INFO, offset=end)
+    if beyond:
+        c.sink.report("TRAILING_BYTES", "end of file",
+                      f"{beyond} bytes after the last frame and its block padding",
+                      raw=beyond, chosen="ignored", severity=Severity.INFO,
+                      offset=max(end, padded_end))
+    elif c.peek is None and pad:
+        c.sink.report("TRAILING_BYTES", "end of file",
+                      f"{pad} bytes after the last frame (padding not checked)", raw=pad,
+                      chosen="ignored", severity=Severity.INFO, offset=end)
 
 
 def _analog_signed(index: ParameterIndex, sink: Diagnostics, engine: UnsignedEngine) -> bool:
@@ -533,9 +632,13 @@ def _analog_signed(index: ParameterIndex, sink: Diagnostics, engine: UnsignedEng
 
 def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, size: int | None,
                    sink: Diagnostics, limits: Limits, engine: UnsignedEngine,
-                   ) -> tuple[FrameLayout, dict[str, Any]]:
-    """Resolve every quantity the data decode needs; return the layout and the decisions."""
-    c = _Ctx(header, index, size, sink, engine, limits)
+                   peek: Peek | None = None) -> tuple[FrameLayout, dict[str, Any]]:
+    """Resolve every quantity the data decode needs; return the layout and the decisions.
+
+    ``peek`` (sources of known size) lets the padding and trailing-byte rules look at
+    up to one block of data bytes; without it those rules are skipped.
+    """
+    c = _Ctx(header, index, size, sink, engine, limits, peek=peek)
     interp = c.interp
     h = header
     params_end = index.walk.end if index.walk.records else 0
@@ -628,11 +731,7 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
         sink.report("FRAMES_CONFLICT", "frame count", f"frame counts disagree: {cands}; using "
                     f"{F} ({frame_source})", raw=cands, chosen=F, severity=Severity.INFO)
     if size is not None and d_block and fb:
-        end = (d_block - 1) * BLOCK + F * fb
-        if size > end:
-            sink.report("TRAILING_BYTES", "end of file",
-                        f"{size - end} bytes after the last frame", raw=size - end,
-                        chosen="ignored", severity=Severity.INFO, offset=end)
+        _report_trailing(c, (d_block - 1) * BLOCK + F * fb)
     first = finfo["trial"][0] if "trial" in finfo else h.first_frame
 
     analog_rate = 0.0
