@@ -8,6 +8,8 @@ times: machines here are shared). ``benchmarks/compare.py`` prints the ratios di
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 from compare import baseline, make_file
@@ -17,12 +19,14 @@ import c3dlazy
 pytest.importorskip("pytest_benchmark")
 
 KINDS = ["intel-float", "intel-int", "mips-float", "dec-float", "dec-int"]
+#: CI runs the suite in a quick mode (small files, one round) so that it cannot rot
+MB = 2 if os.environ.get("C3DLAZY_BENCH_QUICK") else 64
 
 
 @pytest.fixture(scope="module", params=KINDS)
 def capture(request, tmp_path_factory):
     path = tmp_path_factory.mktemp("bench") / f"{request.param}.c3d"
-    make_file(path, request.param, mb=64)
+    make_file(path, request.param, mb=MB)
     f = c3dlazy.open(path)
     yield request.param, path, f
     f.close()
