@@ -39,29 +39,29 @@ def test_numpy_baseline(benchmark, capture):
 
 
 def test_read_points(benchmark, capture):
-    kind, path, f = capture
+    kind, _path, f = capture
     benchmark.extra_info["kind"] = kind
     benchmark(np.asarray, f.points)
 
 
 def test_read_analogs(benchmark, capture):
-    kind, path, f = capture
+    kind, _path, f = capture
     benchmark.extra_info["kind"] = kind
     benchmark(np.asarray, f.analogs)
 
 
 def test_iter_chunks(benchmark, capture):
-    kind, path, f = capture
+    kind, _path, f = capture
     benchmark.extra_info["kind"] = kind
     benchmark(lambda: [None for _ in f.iter_chunks(frames=8192)])
 
 
 def test_middle_slice(benchmark, capture):
-    kind, path, f = capture
+    _kind, _path, f = capture
     mid = f.frame_count // 2
     benchmark(lambda: f.points[mid:mid + 1000])
 
 
 def test_open(benchmark, capture):
-    kind, path, f = capture
+    _kind, path, _f = capture
     benchmark(lambda: c3dlazy.open(path).close())

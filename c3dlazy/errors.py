@@ -103,7 +103,7 @@ def guard(what: str) -> Iterator[None]:
                        code="INTERNAL") from exc
 
 
-class Severity(str, enum.Enum):
+class Severity(str, enum.Enum):  # noqa: UP042 - str() and f-strings of members must not change
     INFO = "info"
     WARN = "warn"
     ERROR = "error"

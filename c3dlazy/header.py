@@ -125,7 +125,8 @@ def _real(fmt: NumberFormat, block1: bytes, pos: int, word: str, sink: Diagnosti
     return float(vals[0])
 
 
-def read_header(source, sink: Diagnostics) -> tuple[Header, NumberFormat, ParameterSectionHeader | None]:
+def read_header(source, sink: Diagnostics
+                ) -> tuple[Header, NumberFormat, ParameterSectionHeader | None]:
     """Read block 1 and the parameter-section header; decode the header words.
 
     Returns the header, the number format and the parameter-section header

@@ -153,7 +153,10 @@ class NumberFormat:
         return v - 0x10000 if v >= 0x8000 else v
 
     def f32(self, buf: bytes | memoryview, pos: int = 0) -> float:
-        """One real as a Python float; raises :class:`VaxReservedOperand` for DEC reserved operands."""
+        """One real as a Python float.
+
+        Raises :class:`VaxReservedOperand` for DEC reserved operands.
+        """
         vals, reserved = self.reals(bytes(buf[pos:pos + 4]))
         if reserved:
             raise VaxReservedOperand("VAX reserved operand")

@@ -106,7 +106,8 @@ def _has_control(name: bytes | memoryview) -> bool:
 
 
 def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFormat,
-                 sink: Diagnostics, limits: Limits, *, data_start_limit: bool = False) -> WalkResult:
+                 sink: Diagnostics, limits: Limits, *, data_start_limit: bool = False,
+                 ) -> WalkResult:
     """Walk the records of the parameter section (C3D-FORMAT.md 3.12).
 
     ``section`` holds the file bytes ``[base, hard)``; ``base`` is the offset of
@@ -168,7 +169,8 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
         nlen = abs(n)
         name_end = pos + 2 + nlen
         if name_end + 2 > hard:
-            bad("RECORD_INVALID", f"record name of {nlen} bytes and its offset run past byte {hard}",
+            bad("RECORD_INVALID",
+                f"record name of {nlen} bytes and its offset run past byte {hard}",
                 pos, raw=nlen, trunc=True)
             reason = "cut record"
             break
@@ -182,6 +184,7 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
         off = fmt.i16(buf, off_pos - base)
         body = off_pos + 2
         locked = n < 0
+        dims: tuple[int, ...]
         if g < 0:
             kind, gid, typ, dims = "group", -g, 0, ()
             if body + 1 > hard:
@@ -195,8 +198,8 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
         else:
             kind, gid = "parameter", g
             if body + 2 > hard:
-                bad("PARAM_DATA_TRUNCATED", "parameter type and dimension count run past the section",
-                    pos, trunc=True)
+                bad("PARAM_DATA_TRUNCATED",
+                    "parameter type and dimension count run past the section", pos, trunc=True)
                 reason = "cut record"
                 break
             typ = _int8(buf[body - base])
@@ -207,8 +210,8 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
                 reason = "invalid record"
                 break
             if nd > limits.max_dims:
-                bad("RECORD_INVALID", f"parameter {name!r}: {nd} dimensions (limit {limits.max_dims})",
-                    pos, raw=nd)
+                bad("RECORD_INVALID",
+                    f"parameter {name!r}: {nd} dimensions (limit {limits.max_dims})", pos, raw=nd)
                 reason = "invalid record"
                 break
             if body + 2 + nd > hard:
@@ -655,8 +658,10 @@ class ParameterIndex:
         for ref in self.walk.records:
             if ref.kind != "parameter":
                 continue
-            grp = by_id.get(ref.group_id)
-            if grp is None:
+            found = by_id.get(ref.group_id)
+            if found is not None:
+                grp = found
+            else:
                 synth = f"__GROUP_{ref.group_id}__"
                 grp = Group(synth, ref.group_id, False, None, self, synthetic=True)
                 by_id[ref.group_id] = grp

@@ -193,7 +193,7 @@ def write_kwargs(draw, *, max_points: int = 6, max_analog: int = 4, max_frames: 
     else:
         analogs = draw(hnp.arrays(np.float32, (F * S, A), elements=st.floats(
             -2.0 ** 100, 2.0 ** 100, width=32, allow_subnormal=False))).astype(np.float64)
-    kwargs: dict[str, Any] = dict(points=coords, residuals=residuals, camera_masks=masks,
+    kwargs: dict[str, Any] = dict(points=coords, residuals=residuals, camera_masks=masks,  # noqa: C408
                                   analogs=analogs, point_rate=rate, storage=storage,
                                   scale=scale, processor=processor,
                                   analog_samples_per_frame=S)

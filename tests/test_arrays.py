@@ -93,7 +93,7 @@ def keys(draw, shape: tuple[int, ...]):
     n_inner = draw(st.integers(0, len(shape) - 1))
     for ax in range(1, 1 + n_inner):
         rest.append(draw(_axis_key(shape[ax])))
-    key = [k0] + rest
+    key = [k0, *rest]
     if draw(st.booleans()) and len(key) < len(shape):
         # Ellipsis somewhere (covering the unindexed axes)
         pos = draw(st.integers(1, len(key)))

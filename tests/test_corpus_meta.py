@@ -55,7 +55,8 @@ def _assert_value(p: c3dlazy.Parameter, expected: list, why: str) -> None:
     if p.type_code == -1:
         assert ours == [_clean(s) for s in expected], f"{p.key} ({why})"
         return
-    assert len(ours) == len(expected), f"{p.key}: {len(ours)} values, expected {len(expected)} ({why})"
+    assert len(ours) == len(expected), \
+        f"{p.key}: {len(ours)} values, expected {len(expected)} ({why})"
     if not expected:
         return
     np.testing.assert_allclose(np.asarray(ours, dtype=np.float64),
@@ -107,7 +108,7 @@ DESCRIPTION_BY_SPEC = {
 }
 
 
-# --------------------------------------------------------------------------- 1a. lenient vs expected
+# ----------------------------------------------------------------------- 1a. lenient vs expected
 @pytest.mark.parametrize("path", FILES, ids=IDS)
 def test_lenient_header_matches_expected(path: Path) -> None:
     exp = expected_for(path)
@@ -230,7 +231,8 @@ def test_lenient_parameters_match_expected(path: Path) -> None:
                     assert g["id"] in grp.ids, (gname, g["id"], grp.ids)
                 if g["name"].startswith("#"):
                     assert grp.synthetic
-                if set(g.get("read_by", ())) == {"ezc3d", "py_c3d"} and g.get("description") is not None:
+                both = set(g.get("read_by", ())) == {"ezc3d", "py_c3d"}
+                if both and g.get("description") is not None:
                     assert grp.description == _clean(g["description"]), gname
             for p in g["parameters"]:
                 key = f"{gname.upper()}:{p['name'].upper().rstrip(' ')}"
@@ -262,7 +264,8 @@ def test_lenient_parameters_match_expected(path: Path) -> None:
                     assert len(dups) == p["raw_occurrences"] - 1, key
                     allvals = p["raw_values_all_occurrences"]
                     _assert_value(ours, allvals[-1], "last occurrence wins")
-                    for d, v in zip(sorted(dups, key=lambda q: q.offset), allvals[:-1]):
+                    earlier = sorted(dups, key=lambda q: q.offset)
+                    for d, v in zip(earlier, allvals[:-1], strict=False):
                         _assert_value(d, v, "earlier occurrence")
                 seen.add(key)
         # Reverse direction: every parameter the reader reports is one the oracle knows

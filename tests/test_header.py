@@ -155,7 +155,7 @@ def test_processor_byte_invalid(fmt: str, proc: int) -> None:
     with c3dlazy.open(data, mode="lenient") as f:
         assert f.processor == fmt
         assert {"PROC_UNKNOWN", "PROC_GUESSED"} <= set(codes(f))
-        guess = [d for d in f.diagnostics if d.code == "PROC_GUESSED"][0]
+        guess = next(d for d in f.diagnostics if d.code == "PROC_GUESSED")
         assert guess.raw == proc and guess.chosen == fmt
         assert f.header.frame_rate == 60.0 and f.header.point_count == 5
         assert f["POINT:RATE"] == 50.0

@@ -55,9 +55,9 @@ VALUES8 = (0x00, 0xFF, 0x7F, 0x80)
 STATS: dict[str, collections.Counter] = collections.defaultdict(collections.Counter)
 INPUTS: collections.Counter = collections.Counter()
 LAZY: dict[str, collections.Counter] = collections.defaultdict(collections.Counter)
-SETTINGS = dict(deadline=None, derandomize=not os.environ.get("C3DLAZY_HYPOTHESIS_RANDOM"),
-                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
-                database=None)
+SETTINGS = {"deadline": None, "derandomize": not os.environ.get("C3DLAZY_HYPOTHESIS_RANDOM"),
+                "suppress_health_check": [HealthCheck.too_slow, HealthCheck.data_too_large],
+                "database": None}
 
 
 def run(kind: str, data: bytes, sources=("bytes",)) -> list[promise.Outcome]:
@@ -248,7 +248,8 @@ def test_time_is_linear_in_the_parameter_section(kind: str) -> None:
         return min(times)
     small, large = best(16 * 1024), best(127 * 1024)
     assert large < 5.0, f"{kind}: {large:.2f} s for 127 KB"
-    assert large < 24 * max(small, 0.005), f"{kind}: {small:.3f} s -> {large:.3f} s for 8x the bytes"
+    assert large < 24 * max(small, 0.005), \
+        f"{kind}: {small:.3f} s -> {large:.3f} s for 8x the bytes"
 
 
 # --------------------------------------------------------------------------- the corpus
@@ -284,7 +285,7 @@ def _boom(exc):
                                        (AttributeError("x"), "INTERNAL"),
                                        (MemoryError(), "LIMIT_RESOURCES")])
 def test_safety_net_covers_every_lazy_read(monkeypatch, exc, code) -> None:
-    """A stray exception in any lazy decode path surfaces as C3DError (a bug report, not a crash)."""
+    """A stray exception in any lazy decode path surfaces as C3DError (a bug, not a crash)."""
     import c3dlazy
     data = BASES["gen-intel-int-both"]
     reads = {   # name: (function to break, read on a file opened *before* breaking it)

@@ -121,7 +121,7 @@ def test_long_stream_claim_is_bounded() -> None:
             assert o.frames <= len(data) // 16
     f = c3dlazy.open(promise.NonSeekable(data), mode="lenient")
     with pytest.raises(c3dlazy.LimitExceededError):
-        f.frame_numbers                       # 4e9 int64s: refused by max_read_bytes
+        _ = f.frame_numbers                   # 4e9 int64s: refused by max_read_bytes
     with pytest.raises(c3dlazy.LimitExceededError):
         f.point_times[:]
 

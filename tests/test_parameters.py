@@ -488,7 +488,7 @@ def test_continuation_labels_are_merged_in_numeric_order(mode: str) -> None:
     data = build_c3d(recs, points=270, last=1, data=bytes(270 * 16))
     with c3dlazy.open(data, mode=mode) as f:
         merged = f.parameter_index.strings("POINT:LABELS")
-        assert merged == names + ["LAST"]            # LABELS, 2, 3, 10 (numeric, not lexical)
+        assert merged == [*names, "LAST"]            # LABELS, 2, 3, 10 (numeric, not lexical)
         assert f.point_count == 270 and f.point_labels == names
 
 

@@ -7,6 +7,7 @@ TruncatedError instead of SIGBUS)."""
 from __future__ import annotations
 
 import array
+import contextlib
 import io
 import os
 import shutil
@@ -98,7 +99,8 @@ def big_file(frames: int = 20000, points: int = 50) -> tuple[bytes, int]:
     recs = [group_record("POINT", 1, "points"), int_param("USED", 1, points),
             real_param("SCALE", 1, -1.0), real_param("RATE", 1, 100.0),
             int_param("FRAMES", 1, frames),
-            param_record("LABELS", 1, -1, (4, points), char_data([f"M{i}" for i in range(points)], 4)),
+            param_record("LABELS", 1, -1, (4, points),
+                         char_data([f"M{i}" for i in range(points)], 4)),
             group_record("ANALOG", 2), int_param("USED", 2, 0)]
     frame = np.arange(points * 4, dtype="<f4").tobytes()
     data = build_c3d(recs, points=points, last=frames, scale=-1.0, rate=100.0,
@@ -199,11 +201,8 @@ def test_pipe_stream(tmp_path: Path) -> None:
     r, w = os.pipe()
 
     def feed() -> None:
-        with os.fdopen(w, "wb") as out:
-            try:
-                out.write(data)
-            except BrokenPipeError:
-                pass
+        with os.fdopen(w, "wb") as out, contextlib.suppress(BrokenPipeError):
+            out.write(data)
 
     t = threading.Thread(target=feed, daemon=True)
     t.start()
