@@ -178,7 +178,7 @@ class LazyArray:
         if need > self._max_bytes:
             raise LimitExceededError(
                 f"reading {rows} rows of {self.name} needs {need} bytes, over the "
-                f"max_read_bytes limit of {self._max_bytes}; slice it or use iter_chunks()",
+                f"read cap of {self._max_bytes}; slice it or use iter_chunks()",
                 code="LIMIT_READ_BYTES", where=self.name)
 
     def _rows_range(self, start: int, stop: int, inner: Any) -> np.ndarray:
@@ -304,7 +304,7 @@ class LazyArray:
         if need > self._max_bytes:
             raise LimitExceededError(
                 f"reading {rows} rows of {self.name} needs {need} bytes, over the "
-                f"max_read_bytes limit of {self._max_bytes}; slice it or use iter_chunks()",
+                f"read cap of {self._max_bytes}; slice it or use iter_chunks()",
                 code="LIMIT_READ_BYTES", where=self.name)
 
     def _read_all_rows(self) -> np.ndarray:
@@ -352,7 +352,7 @@ class TimeAxis:
             raise C3DError(f"{self.name}: the file gives no usable rate", code="RATE_INVALID")
         if self._max_bytes is not None and count * 8 > self._max_bytes:
             raise LimitExceededError(
-                f"{count} {self.name} need {count * 8} bytes, over the max_read_bytes limit "
+                f"{count} {self.name} need {count * 8} bytes, over the read cap "
                 f"of {self._max_bytes}; slice it", code="LIMIT_READ_BYTES", where=self.name)
         if isinstance(idx, slice):
             i = np.arange(idx.start, idx.stop, idx.step, dtype=np.float64)

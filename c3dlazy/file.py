@@ -260,6 +260,22 @@ class C3DFile:
         return list(self._cache["analog_labels"])
 
     # -- frame data ------------------------------------------------------------------------
+    @property
+    def read_cap(self) -> int:
+        """Bytes one read may materialise: :meth:`Limits.read_cap` of the data held.
+
+        With the default ``Limits.max_read_bytes=None`` it scales with the bytes of
+        the data section that exist, so ``np.asarray(f.points)`` of any complete file
+        works; for a non-seekable stream (size unknown) it is ``read_bytes_base``.
+        """
+        lay = self.layout
+        if lay.file_size is None or isinstance(self._source, StreamSource):
+            return self.limits.read_cap(None)
+        present = 0
+        if lay.data_start_block:
+            present = max(0, min(lay.file_size, lay.data_end) - lay.data_offset)
+        return self.limits.read_cap(present)
+
     def _check_open(self) -> None:
         if self._closed:
             raise C3DError("the file is closed", code="CLOSED", where=self.name)
@@ -294,7 +310,7 @@ class C3DFile:
             return arr
         lay, F, P = self.layout, self.layout.frame_count, self.layout.point_count
         S, A = lay.analog_samples_per_frame, lay.analog_channel_count
-        budget = self.limits.max_read_bytes
+        budget = self.read_cap
         dec = self._points
         empty_pts = P == 0
 
@@ -368,7 +384,7 @@ class C3DFile:
     def point_times(self) -> TimeAxis:
         """Seconds of each stored frame from the first stored frame (``i / POINT:RATE``)."""
         return TimeAxis("point_times", self.frame_count, self.point_rate,
-                        max_bytes=self.limits.max_read_bytes)
+                        max_bytes=self.read_cap)
 
     @property
     def analog_times(self) -> TimeAxis:
@@ -376,14 +392,15 @@ class C3DFile:
         # no channels, no samples: an empty axis (S alone is backed by no bytes at all)
         n = self.frame_count * self.analog_samples_per_frame if self.analog_channel_count else 0
         return TimeAxis("analog_times", n, self.analog_rate,
-                        max_bytes=self.limits.max_read_bytes)
+                        max_bytes=self.read_cap)
 
     @property
     def frame_numbers(self) -> np.ndarray:
         """Capture frame numbers ``first_frame + i`` (int64)."""
-        if self.frame_count * 8 > self.limits.max_read_bytes:   # a stream's count is unchecked
+        if self.frame_count * 8 > self.read_cap:   # a stream's count is unchecked
             raise LimitExceededError(f"{self.frame_count} frame numbers need "
-                                     f"{self.frame_count * 8} bytes, over max_read_bytes",
+                                     f"{self.frame_count * 8} bytes, over the read cap "
+                                     f"{self.read_cap}",
                                      code="LIMIT_READ_BYTES", where="frame_numbers")
         return np.arange(self.frame_count, dtype=np.int64) + self.first_frame
 
@@ -403,8 +420,8 @@ class C3DFile:
             return self._source.read_forward(self.layout.frame_offset(start),
                                              (stop - start) * self.layout.frame_bytes)
         n = (stop - start) * self.layout.frame_bytes
-        if n > self.limits.max_read_bytes:
-            raise LimitExceededError(f"{n} bytes requested, over max_read_bytes",
+        if n > self.read_cap:
+            raise LimitExceededError(f"{n} bytes requested, over the read cap {self.read_cap}",
                                      code="LIMIT_READ_BYTES", where="frames")
         return self._source.read(self.layout.frame_offset(start), n, f"frames {start}..{stop}")
 
@@ -450,7 +467,7 @@ class C3DFile:
             for lo in range(0, F, frames):
                 yield self._chunk(lo, np.zeros(min(frames, F - lo), dtype=self._reader.dtype))
             return
-        frames = max(1, min(frames, self.limits.max_read_bytes // max(1, lay.frame_bytes)))
+        frames = max(1, min(frames, self.read_cap // max(1, lay.frame_bytes)))
         stream = isinstance(self._source, StreamSource)
         if stream:
             self.calibration  # noqa: B018 - computed from buffered frames before they go

@@ -8,9 +8,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["Limits"]
+__all__ = ["READ_EXPANSION", "Limits"]
 
 MiB = 1024 * 1024
+
+#: the largest ratio of decoded to stored bytes of any read: int16 analog -> float32 is 2,
+#: int16 points (8 bytes) -> xyz float32 (12) 1.5, and the float64 time of a 2-byte frame or
+#: analog sample (``point_times``, ``analog_times``, ``frame_numbers``) is 4
+READ_EXPANSION = 4
+
+#: fields where ``None`` means "derive it" (documented per field)
+_AUTO = frozenset({"max_read_bytes"})
 
 
 @dataclass(frozen=True, slots=True)
@@ -30,8 +38,15 @@ class Limits:
     max_points, max_analog_channels, max_analog_samples_per_frame:
         Counts of the data layout.
     max_read_bytes:
-        Bytes one array read (``f.points[a:b]``, ``np.asarray(f.analogs)``) may
-        materialise; larger requests must be sliced or streamed.
+        Bytes one array read (``f.points[a:b]``, ``np.asarray(f.analogs)``,
+        ``f.frame_numbers``, ``read_raw_frames``) may materialise; larger requests
+        must be sliced or streamed. ``None`` (the default) means *auto*: see
+        :meth:`read_cap` — reading all of any file whose bytes are present works
+        without configuration. An int is an absolute cap that always applies.
+    read_bytes_base:
+        The constant of the auto read cap: what a read may materialise beyond the
+        multiple of the data present (and the whole cap when the data size is
+        unknown, e.g. a non-seekable stream).
     max_stream_header_bytes:
         Bytes buffered from a non-seekable stream before the data section starts.
     max_diagnostics:
@@ -49,7 +64,8 @@ class Limits:
     max_points: int = 65_535
     max_analog_channels: int = 65_535
     max_analog_samples_per_frame: int = 65_535
-    max_read_bytes: int = 1024 * MiB
+    max_read_bytes: int | None = None
+    read_bytes_base: int = 1024 * MiB
     max_stream_header_bytes: int = 64 * MiB
     max_diagnostics: int = 10_000
     max_frames_without_data: int = 65_535
@@ -57,5 +73,24 @@ class Limits:
     def __post_init__(self) -> None:
         for name in self.__dataclass_fields__:
             value = getattr(self, name)
+            if value is None and name in _AUTO:
+                continue
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:
                 raise ValueError(f"Limits.{name} must be a non-negative int, not {value!r}")
+
+    def read_cap(self, data_bytes: int | None) -> int:
+        """Bytes one read may materialise, for a file holding ``data_bytes`` of frame data.
+
+        An explicit ``max_read_bytes`` is returned as it is. Auto (``None``):
+        ``read_bytes_base + READ_EXPANSION * data_bytes``, where ``data_bytes`` are
+        the bytes of the data section that really exist (sources of known size); no
+        decoded view of a frame is more than ``READ_EXPANSION`` times its stored
+        bytes, so reading everything a file holds always fits, while a count that no
+        bytes back (a stream's claim, frames without bytes) still meets the constant.
+        ``data_bytes=None`` (size unknown) gives ``read_bytes_base``.
+        """
+        if self.max_read_bytes is not None:
+            return self.max_read_bytes
+        if data_bytes is None:
+            return self.read_bytes_base
+        return self.read_bytes_base + READ_EXPANSION * max(0, data_bytes)

@@ -29,9 +29,10 @@ with atheris.instrument_imports(include=["c3dlazy"]):
 
 from fuzz import mutate, promise
 
-#: the full-file targets use a small read budget: arrays never legitimately need more for
-#: inputs of -max_len bytes, and an overrun shows as LIMIT_READ_BYTES, not as a huge RSS
-LIMITS = c3dlazy.Limits(max_read_bytes=64 * 1024 * 1024)
+#: the full-file targets use the default (auto) read cap with a small constant: 64 MiB plus
+#: READ_EXPANSION x the data bytes present. Arrays never legitimately need more for inputs of
+#: -max_len bytes, and an overrun shows as LIMIT_READ_BYTES, not as a huge RSS
+LIMITS = c3dlazy.Limits(read_bytes_base=64 * 1024 * 1024)
 
 
 def target_full(data: bytes) -> None:
