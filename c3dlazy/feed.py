@@ -23,35 +23,17 @@ import numpy as np
 from .calibration import SAMPLE_BYTES
 from .errors import Severity, TruncatedError
 from .header import BLOCK
-from .limits import Limits
+from .layout import padding_frames
 
 __all__ = ["FrameFeed", "chunk_frames"]
 
 
-def chunk_frames(frames: int, frame_bytes: int, limits: Limits) -> int:
-    """Frames per chunk: ``frames``, cut so a chunk holds at most ``max_chunk_bytes``
+def chunk_frames(frames: int, frame_bytes: int, budget: int) -> int:
+    """Frames per chunk: ``frames``, cut so a chunk holds at most ``budget`` bytes
     (but always one frame, however large)."""
     if frame_bytes <= 0:
         return frames
-    return max(1, min(frames, limits.max_chunk_bytes // frame_bytes))
-
-
-def _padding_frames(tail: bytes | bytearray | memoryview, tail_start: int, frames: int,
-                    frame_bytes: int, data_offset: int) -> int:
-    """Trailing all-zero frames wholly inside the final 512-byte block of a padded input."""
-    end = tail_start + len(tail)
-    if frames <= 0 or frame_bytes <= 0 or end % BLOCK:
-        return 0
-    first_allowed = max(end - BLOCK, tail_start, data_offset)
-    mv = memoryview(tail)
-    count = 0
-    for k in range(frames - 1, -1, -1):
-        lo = data_offset + k * frame_bytes
-        hi = lo + frame_bytes
-        if lo < first_allowed or hi > end or any(mv[lo - tail_start:hi - tail_start]):
-            break
-        count += 1
-    return count
+    return max(1, min(frames, budget // frame_bytes))
 
 
 class FrameFeed:
@@ -69,13 +51,14 @@ class FrameFeed:
         self._d = lay.data_offset
         self._open_ended = lay.open_ended
         self._F: int | None = None if lay.open_ended else lay.frame_count
-        self._k = chunk_frames(frames, self._fb, file.limits)
+        self._k = chunk_frames(frames, self._fb, file.chunk_budget)
         self._at = start            # input offset of the next byte pushed
         self._lo = 0                # next frame to hand out
         self._pend = bytearray()    # frame bytes from frame _lo on, not yet handed out
         self._ppos = 0              # bytes of _pend already handed out
         self._mv = memoryview(b"")  # the rest of the piece being pushed
-        self._beyond = 0            # bytes after the last declared frame (ignored)
+        self._beyond = 0            # bytes after the last declared frame (ignored) ...
+        self._beyond_nonzero = 0    # ... and the non-zero ones among its block padding
         self._finished = False
         n = min(self._F or 0, 256, max(1, SAMPLE_BYTES // max(1, self._fb)))
         self._sample = n if lay.analog_per_frame and self._fb else 0
@@ -103,7 +86,12 @@ class FrameFeed:
         hi = n
         if self._F is not None and self._fb:
             hi = max(lo, min(n, self._d + self._F * self._fb - self._at))
-        self._beyond += n - hi
+        if hi < n:
+            end = self._d + (self._F or 0) * self._fb
+            pad_end = -(-end // BLOCK) * BLOCK
+            pad = mv[hi:max(hi, min(n, pad_end - self._at))]
+            self._beyond_nonzero += len(pad) - bytes(pad).count(0)
+            self._beyond += n - hi
         self._at += n
         return mv[lo:hi]
 
@@ -201,7 +189,7 @@ class FrameFeed:
             whole = min(whole, self._F - self._lo)
         total = self._lo + whole
         if self._F is None or total < self._F:
-            pad = _padding_frames(self._pend, self._d + self._lo * self._fb, total, self._fb,
+            pad = padding_frames(self._pend, self._d + self._lo * self._fb, total, self._fb,
                                   self._d) if have else 0
             if pad:
                 self._sink.report("BLOCK_PADDING", "end of data section",
@@ -212,6 +200,7 @@ class FrameFeed:
                                   severity=Severity.INFO, offset=self._d + (total - pad) * self._fb)
                 whole -= pad
                 total -= pad
+                self._file._interp["padding_frames"] = pad
         if self._F is not None and total < self._F:
             self._sink.report("TRUNCATED", "data section",
                               f"the stream ended after {total} of {self._F} declared frames",
@@ -223,16 +212,38 @@ class FrameFeed:
             n = min(self._k, whole)
             out.append(self._emit(n))
             whole -= n
+        last_end = self._d + total * self._fb
+        if self._file.layout.file_size is not None:
+            pass        # the input ended within the parameter window: the layout reported it
+        elif self._F is not None and total == self._F:
+            self._trailing(last_end, self._beyond, self._beyond_nonzero)
+        else:
+            tail = memoryview(self._pend)[self._ppos:]
+            pad_view = tail[:max(0, -(-last_end // BLOCK) * BLOCK - last_end)]
+            self._trailing(last_end, len(tail), len(pad_view) - bytes(pad_view).count(0))
+            pad_view.release()
+            tail.release()
         if self._open_ended:
-            self._end_of_stream(have % self._fb)
+            self._end_of_stream()
         self._pend = bytearray()
         return out
 
-    def _end_of_stream(self, partial: int) -> None:
-        if partial:
+    def _trailing(self, last_end: int, n: int, pad_nonzero: int) -> None:
+        """Bytes after the last frame: zero padding to the next block is the normal layout
+        (C3D-FORMAT.md 5.6); reported are the bytes beyond it and non-zero padding."""
+        pad = min(n, -(-last_end // BLOCK) * BLOCK - last_end)
+        if pad_nonzero:
             self._sink.report("TRAILING_BYTES", "end of stream",
-                              f"{partial} bytes after the last whole frame",
-                              raw=partial, chosen="ignored", severity=Severity.INFO)
+                              f"the {pad} padding bytes after the last frame hold {pad_nonzero} "
+                              "non-zero bytes", raw=pad, chosen="ignored",
+                              severity=Severity.INFO, offset=last_end)
+        if n > pad:
+            self._sink.report("TRAILING_BYTES", "end of stream",
+                              f"{n - pad} bytes after the last frame and its block padding",
+                              raw=n - pad, chosen="ignored", severity=Severity.INFO,
+                              offset=last_end + pad)
+
+    def _end_of_stream(self) -> None:
         self._sink.report("FRAMES_FROM_STREAM", "frame count",
                           f"no frame count stated (POINT:FRAMES saturated); the stream held "
                           f"{self._lo} frames", raw=None, chosen=self._lo,

@@ -269,6 +269,27 @@ class C3DFile:
         return list(self._cache["analog_labels"])
 
     # -- frame data ------------------------------------------------------------------------
+    @property
+    def read_cap(self) -> int:
+        """Bytes one read may materialise: :meth:`Limits.read_cap` of the data held.
+
+        With the default ``Limits.max_read_bytes=None`` it scales with the bytes of
+        the data section that exist, so ``np.asarray(f.points)`` of any complete file
+        works; for a non-seekable stream (size unknown) it is ``read_bytes_base``.
+        """
+        lay = self.layout
+        if lay.file_size is None or self._source.kind == "stream":
+            return self.limits.read_cap(None)
+        present = 0
+        if lay.data_start_block:
+            present = max(0, min(lay.file_size, lay.data_end) - lay.data_offset)
+        return self.limits.read_cap(present)
+
+    @property
+    def chunk_budget(self) -> int:
+        """Frame bytes one chunk may hold: ``Limits.max_chunk_bytes`` (or a smaller read cap)."""
+        return min(self.limits.max_chunk_bytes, self.read_cap)
+
     def _check_open(self) -> None:
         if self._closed:
             raise C3DError("the file is closed", code="CLOSED", where=self.name)
@@ -316,7 +337,7 @@ class C3DFile:
             return arr
         lay, F, P = self.layout, self.layout.frame_count, self.layout.point_count
         S, A = lay.analog_samples_per_frame, lay.analog_channel_count
-        budget = self.limits.max_read_bytes
+        budget = self.read_cap
         dec = self._points
         empty_pts = P == 0
 
@@ -390,7 +411,7 @@ class C3DFile:
     def point_times(self) -> TimeAxis:
         """Seconds of each stored frame from the first stored frame (``i / POINT:RATE``)."""
         return TimeAxis("point_times", self.frame_count, self.point_rate,
-                        max_bytes=self.limits.max_read_bytes)
+                        max_bytes=self.read_cap)
 
     @property
     def analog_times(self) -> TimeAxis:
@@ -398,14 +419,15 @@ class C3DFile:
         # no channels, no samples: an empty axis (S alone is backed by no bytes at all)
         n = self.frame_count * self.analog_samples_per_frame if self.analog_channel_count else 0
         return TimeAxis("analog_times", n, self.analog_rate,
-                        max_bytes=self.limits.max_read_bytes)
+                        max_bytes=self.read_cap)
 
     @property
     def frame_numbers(self) -> np.ndarray:
         """Capture frame numbers ``first_frame + i`` (int64)."""
-        if self.frame_count * 8 > self.limits.max_read_bytes:   # a stream's count is unchecked
+        if self.frame_count * 8 > self.read_cap:   # a stream's count is unchecked
             raise LimitExceededError(f"{self.frame_count} frame numbers need "
-                                     f"{self.frame_count * 8} bytes, over max_read_bytes",
+                                     f"{self.frame_count * 8} bytes, over the read cap "
+                                     f"{self.read_cap}",
                                      code="LIMIT_READ_BYTES", where="frame_numbers")
         return np.arange(self.frame_count, dtype=np.int64) + self.first_frame
 
@@ -430,8 +452,8 @@ class C3DFile:
             return self._source.read_forward(self.layout.frame_offset(start),
                                              (stop - start) * self.layout.frame_bytes)
         n = (stop - start) * self.layout.frame_bytes
-        if n > self.limits.max_read_bytes:
-            raise LimitExceededError(f"{n} bytes requested, over max_read_bytes",
+        if n > self.read_cap:
+            raise LimitExceededError(f"{n} bytes requested, over the read cap {self.read_cap}",
                                      code="LIMIT_READ_BYTES", where="frames")
         return self._source.read(self.layout.frame_offset(start), n, f"frames {start}..{stop}")
 
@@ -480,7 +502,7 @@ class C3DFile:
             for lo in range(0, F, frames):
                 yield self._chunk(lo, np.zeros(min(frames, F - lo), dtype=self._reader.dtype))
             return
-        frames = chunk_frames(frames, lay.frame_bytes, self.limits)
+        frames = chunk_frames(frames, lay.frame_bytes, self.chunk_budget)
         for lo in range(0, F, frames):
             hi = min(F, lo + frames)
             recs = self._reader.records(lo, hi)
@@ -540,6 +562,14 @@ class C3DFile:
         units = self._index.strings("POINT:UNITS")
         return units[0] if units else ""
 
+    def to_dataframe(self, what: str = "points", frames: Any = None,
+                     labels: Any = None) -> Any:
+        """A pandas DataFrame of ``"points"``, ``"residuals"`` or ``"analogs"`` (needs the
+        ``[pandas]`` extra); reads only ``frames`` and decodes only ``labels``. See
+        :func:`c3dlazy.integrations.pandas.to_dataframe`."""
+        from .integrations.pandas import to_dataframe  # optional extra: imported on use
+        return to_dataframe(self, what, frames=frames, labels=labels)
+
     def __repr__(self) -> str:
         state = "closed " if self._closed else ""
         return (f"<{state}C3DFile {self.name!r} {self.processor}/{self.storage} "
@@ -547,6 +577,22 @@ class C3DFile:
                 f"analog={self.analog_channel_count}x{self.analog_samples_per_frame} "
                 f"rate={self.point_rate:g}Hz groups={len(self.groups)} "
                 f"params={len(self.parameters)} diagnostics={len(self._sink)}>")
+
+
+def _peek(src, size: int | None):
+    """At most one block of a source of known size, for the layout's padding rules.
+
+    A stream whose size is known at this point ended while the parameters were being
+    buffered: all of it is still in the buffer.
+    """
+    if size is None:
+        return None
+
+    def peek(offset: int, n: int) -> bytes:
+        if not (0 <= n <= BLOCK and offset >= 0 and offset + n <= size):
+            raise ValueError(f"peek({offset}, {n}) outside the final block")
+        return bytes(src.read(offset, n, "block padding"))
+    return peek
 
 
 def open(source: SourceLike, mode: str = "strict", limits: Limits | None = None, *,
@@ -607,6 +653,7 @@ def parse(src, owns: bool, mode: str, limits: Limits, unsigned: bool | None,
         header, fmt, psh = read_header(src, sink)
         index = _read_parameters(src, header, psh, fmt, sink, limits)
         size = src.size
-        layout, interp = resolve_layout(header, index, fmt, size, sink, limits, engine)
+        layout, interp = resolve_layout(header, index, fmt, size, sink, limits, engine,
+                                        peek=_peek(src, size))
         return C3DFile(src, owns, header, fmt, index, layout, interp, sink, engine, limits,
                        name)

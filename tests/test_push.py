@@ -34,6 +34,7 @@ from fuzz.promise import NonSeekable  # noqa: E402
 from fuzz.rawc3d import build_c3d, group_record, int_param, real_param  # noqa: E402
 
 FIELDS = ("points", "residuals", "camera_masks", "analogs")
+BLOCK = 512
 
 
 # --------------------------------------------------------------------------- helpers
@@ -345,3 +346,74 @@ def test_parse_is_attempted_a_bounded_number_of_times(monkeypatch) -> None:
     _, got, err = push(data, [1] * len(data))
     assert err is None and sum(len(c) for c in got) == 5000
     assert len(calls) <= 4, f"{len(calls)} parse attempts for {len(data)} one-byte feeds"
+
+
+# --------------------------------------------------------------------------- block padding
+def _padding_cases():
+    from test_block_padding import COUNTS, FRAME_BYTES
+    return [pytest.param(n, fb, id=f"{n}-fb{fb}") for n in COUNTS for fb in FRAME_BYTES]
+
+
+@pytest.mark.parametrize("n,fb", _padding_cases())
+def test_open_ended_stream_excludes_block_padding(n: int, fb: int) -> None:
+    """Issue 9 item 2, stream side: "read until the stream ends" counts exclude trailing
+    all-zero frames wholly inside the final block (frames smaller than, equal to and larger
+    than the padding), for the stream backend and the PushReader alike, in both modes."""
+    from test_block_padding import _expected_padding_frames, _file
+    raw = _file(n, fb)
+    pad_frames = _expected_padding_frames(raw, n, fb)
+    rng = random.Random(n + fb)
+    for mode in ("lenient", "strict"):
+        r, got, err = assert_push_equals_pull(raw, random_pieces(len(raw), rng, 70000),
+                                              mode=mode, k=4096, what=f"{n}/{fb}/{mode}")
+        assert err is None
+        assert r.interpretation["frame_count_source"] == "end of stream"
+        assert r.frame_count == n == got[-1].stop
+        assert got[-1].points[-1, 0, 0] == float((n - 1) % 30000 + 1)
+        codes = [d.code for d in r.diagnostics]
+        assert ("BLOCK_PADDING" in codes) == (pad_frames > 0), codes
+        # zero padding to the block is the normal layout; the end is reported as for a file
+        with c3dlazy.open(raw, mode=mode) as f:
+            assert f.frame_count == n
+            ends = [(d.code, d.raw, d.chosen) for d in f.diagnostics
+                    if d.code in ("BLOCK_PADDING", "TRAILING_BYTES")]
+        assert [(d.code, d.raw, d.chosen) for d in r.diagnostics
+                if d.code in ("BLOCK_PADDING", "TRAILING_BYTES")] == ends
+        if pad_frames:
+            d = next(d for d in r.diagnostics if d.code == "BLOCK_PADDING")
+            assert d.severity is c3dlazy.Severity.INFO
+            assert d.raw == n + pad_frames and d.chosen == n
+            assert r.interpretation["padding_frames"] == pad_frames
+
+
+def test_stream_zero_frame_outside_the_final_block_stays_a_frame() -> None:
+    """An all-zero last frame that is not wholly inside the final block is a frame; a
+    stream that does not end on a block boundary was not padded at all."""
+    from test_block_padding import _file, _frames
+    fb, n = 24, 30000
+    body = _frames(n, fb) + bytes(fb)                 # a real zero frame, unpadded
+    assert len(body) % BLOCK
+    raw = _file(n + 1, fb, data=body)
+    r, _, err = assert_push_equals_pull(raw, [len(raw)], k=4096)
+    assert err is None and r.frame_count == n + 1
+    assert "BLOCK_PADDING" not in [d.code for d in r.diagnostics]
+
+
+@pytest.mark.parametrize("n,what", [(20001, "non-zero"), (20000, "beyond")])
+def test_stream_bytes_after_the_last_frame(n: int, what: str) -> None:
+    """Three non-zero bytes after the last frame: inside its block padding (frames end
+    mid-block) they are non-zero padding; after a block boundary they are bytes beyond."""
+    from test_block_padding import _file, _frames
+    fb = 16
+    body = _frames(n, fb) + b"\x01\x02\x03"
+    raw = _file(n, fb, data=body)
+    ends_on_block = (len(raw) - 3) % BLOCK == 0
+    assert ends_on_block == (what == "beyond")
+    r, _, err = assert_push_equals_pull(raw, [4096] * (len(raw) // 4096), k=512)
+    assert err is None and r.frame_count == n
+    trailing = [d for d in r.diagnostics if d.code == "TRAILING_BYTES"]
+    assert len(trailing) == 1 and trailing[0].raw == 3
+    assert ("non-zero" in trailing[0].message) == (what == "non-zero")
+    with c3dlazy.open(raw, mode="lenient") as f:
+        assert [(d.code, d.raw) for d in f.diagnostics if d.code == "TRAILING_BYTES"] == \
+            [(d.code, d.raw) for d in trailing]
