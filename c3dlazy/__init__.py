@@ -15,12 +15,14 @@ from .errors import (
                      NotC3DError,
                      Severity,
                      TruncatedError,
+                     UnrepresentableError,
 )
 from .file import C3DFile, open
 from .header import Header, HeaderEvent
 from .layout import FrameLayout
 from .limits import Limits
 from .parameters import Group, Parameter, ParameterNotFound
+from .repair import Fix, RepairReport, repair  # c3dlazy.repair is the function
 from .writer import ParamSpec, Writer, copy, write
 
 __version__ = "0.1.0"
@@ -29,6 +31,7 @@ __all__ = [
                      "C3DError",
                      "C3DFile",
                      "Diagnostic",
+                     "Fix",
                      "FrameLayout",
                      "Group",
                      "Header",
@@ -42,11 +45,14 @@ __all__ = [
                      "ParamSpec",
                      "Parameter",
                      "ParameterNotFound",
+                     "RepairReport",
                      "Severity",
                      "TruncatedError",
+                     "UnrepresentableError",
                      "Writer",
                      "__version__",
                      "copy",
                      "open",
+                     "repair",
                      "write",
 ]

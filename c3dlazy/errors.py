@@ -27,6 +27,7 @@ __all__ = [
     "NotC3DError",
     "Severity",
     "TruncatedError",
+    "UnrepresentableError",
     "guard",
 ]
 
@@ -71,6 +72,12 @@ class InvalidParameterError(C3DError):
 
 class InvalidDataError(C3DError):
     """The layout of the data section cannot be determined unambiguously."""
+
+
+class UnrepresentableError(C3DError):
+    """The writer cannot re-encode what a file holds (``copy``): ``where`` names the record
+    (``GROUP:PARAM``, a header word or the frame data) and the message says why, e.g. a record
+    longer than its 16-bit offset field spans, or a real VAX F cannot hold."""
 
 
 class LimitExceededError(C3DError):

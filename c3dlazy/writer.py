@@ -60,15 +60,17 @@ parameter section with the final counts. A non-seekable target needs
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, BinaryIO
 
 import numpy as np
 
 from . import analog_encoding
+from .errors import UnrepresentableError
 from .numbers import FORMATS, NumberFormat
 
 __all__ = ["GroupSpec", "HeaderEventSpec", "ParamSpec", "Writer", "copy", "write"]
@@ -101,9 +103,12 @@ class ParamSpec:
 
     value: Any
     type: str | int | None = None
-    description: str = ""
+    description: str | bytes = ""
     locked: bool = False
     dims: tuple[int, ...] | None = None
+    #: the value bytes already in the target processor's format (``type`` and ``dims``
+    #: required, ``value`` ignored): how :func:`c3dlazy.repair` keeps values bit for bit
+    raw: bytes | None = None
 
 
 @dataclass
@@ -111,7 +116,7 @@ class GroupSpec:
     """A group with a description/locked flag: ``{"NAME": GroupSpec({...params...}, "text")}``."""
 
     params: Mapping[str, Any] = field(default_factory=dict)
-    description: str = ""
+    description: str | bytes = ""
     locked: bool = False
 
 
@@ -134,6 +139,7 @@ class _Rec:
     dims: tuple[int, ...] = ()
     value: Any = None           # char/byte: bytes; int: int64 array (pattern); float: float32 array
     raw: bytes | None = None    # value bytes already in the target format (copy)
+    max_dims: int = 7           # copy writes what the reader accepted (the byte holds 255)
 
     @property
     def key(self) -> str:
@@ -163,8 +169,8 @@ class _Rec:
             body = bytes([len(self.desc)]) + self.desc
             head = bytes([nl, (-self.gid) & 0xFF]) + self.name
         else:
-            if len(self.dims) > 7:
-                raise ValueError(f"{self.name!r}: more than 7 dimensions")
+            if len(self.dims) > self.max_dims:
+                raise ValueError(f"{self.name!r}: more than {self.max_dims} dimensions")
             if any(not 0 <= d <= 255 for d in self.dims):
                 raise ValueError(f"{self.name!r}: dimensions {self.dims} must be 0-255")
             data = self.value_bytes(fmt)
@@ -204,13 +210,20 @@ def _char_param(name: str, strings: Sequence[str | bytes], *, width: int | None 
     return -1, dims, data
 
 
-def _split_list(name: str, items: list) -> list[tuple[str, list]]:
-    """``NAME``, ``NAME2``... holding at most 255 entries each (C3D-FORMAT.md 8.1)."""
-    if len(items) <= 255:
+#: value bytes a record may hold so that its 16-bit offset field spans it (with a
+#: 127-byte name, 2 + 7 dimension bytes and a 255-byte description to spare)
+MAX_VALUE_BYTES = 32767 - 2 - 2 - 7 - 1 - 255
+
+
+def _split_list(name: str, items: list, item_bytes: int = 1) -> list[tuple[str, list]]:
+    """``NAME``, ``NAME2``... holding at most 255 entries each (C3D-FORMAT.md 8.1), and no
+    more than a record's 16-bit offset can span (``item_bytes`` per entry)."""
+    per = max(1, min(255, MAX_VALUE_BYTES // max(1, item_bytes)))
+    if len(items) <= per:
         return [(name, items)]
     out = []
-    for k, i in enumerate(range(0, len(items), 255)):
-        out.append((name if k == 0 else f"{name}{k + 1}", items[i:i + 255]))
+    for k, i in enumerate(range(0, len(items), per)):
+        out.append((name if k == 0 else f"{name}{k + 1}", items[i:i + per]))
     return out
 
 
@@ -229,6 +242,13 @@ def _make_params(name: str, spec: Any, gid: int) -> list[_Rec]:
 
     def rec(t: int, d: tuple[int, ...], v: Any, nm: bytes = nbytes) -> _Rec:
         return _Rec("param", nm, gid, locked, dbytes, t, tuple(int(x) for x in d), v)
+
+    if isinstance(spec, ParamSpec) and spec.raw is not None:
+        if tcode is None or dims is None:
+            raise ValueError(f"{name}: a raw value needs type= and dims=")
+        r = rec(tcode, dims, None)
+        r.raw = bytes(spec.raw)
+        return [r]
 
     is_char = tcode == -1 or (tcode is None and (
         isinstance(value, (str, bytes)) or
@@ -256,7 +276,8 @@ def _make_params(name: str, spec: Any, gid: int) -> list[_Rec]:
             _, d, data = _char_param(name, items, width=dims[0] if dims else 1, dims=dims)
             return [rec(-1, d, data)]
         out = []
-        for nm, part in _split_list(name, items):
+        width = max((len(_text(s)) for s in items), default=0)
+        for nm, part in _split_list(name, items, width):
             _, d, data = _char_param(nm, part)
             out.append(rec(-1, d, data, nm.encode("ascii")))
         return out
@@ -401,7 +422,8 @@ class Writer:
                  analog_labels: Sequence[str] | None = None, n_frames: int | None = None,
                  first_frame: int = 1, long_frames: bool = False, max_gap: int = 0,
                  pad: bool = True, analog_scale: Any = None, analog_offset: Any = None,
-                 gen_scale: float | None = None, raw_analogs: bool = False) -> None:
+                 gen_scale: float | None = None, raw_analogs: bool = False,
+                 default_metadata: bool = True) -> None:
         if processor not in FORMATS:
             raise ValueError(f"processor must be one of {sorted(FORMATS)}, not {processor!r}")
         if storage not in ("float", "int"):
@@ -413,7 +435,9 @@ class Writer:
         if self.P < 0 or self.A < 0:
             raise ValueError("n_points and n_analog must be >= 0")
         self.point_rate = float(point_rate)
-        if not (math.isfinite(self.point_rate) and self.point_rate > 0):
+        # a file with neither points nor analog channels has nothing a rate applies to
+        empty = self.P == 0 and self.A == 0 and self.point_rate == 0
+        if not (math.isfinite(self.point_rate) and (self.point_rate > 0 or empty)):
             raise ValueError(f"point_rate must be positive, not {point_rate!r}")
         if analog_samples_per_frame is not None:
             S = int(analog_samples_per_frame)
@@ -460,6 +484,9 @@ class Writer:
         if isinstance(fmtp, str) and fmtp.strip().upper() == "UNSIGNED":
             self._analog_unsigned = True
         self.raw_analogs = bool(raw_analogs)
+        # POINT/ANALOG UNITS and DESCRIPTIONS defaults ("mm", "V", ""); repair() keeps only
+        # what the source states
+        self.default_metadata = bool(default_metadata)
         self.analog_calibration = analog_encoding.resolve(
             None, self.A, storage=storage, raw=self.raw_analogs, scale=analog_scale,
             offset=analog_offset, gen_scale=gen_scale, unsigned=self._analog_unsigned)
@@ -546,6 +573,10 @@ class Writer:
                                               "Last frame (low word, high word)"),
             },
         }
+        if not self.default_metadata:
+            for g in ("POINT", "ANALOG"):
+                for k in ("UNITS", "DESCRIPTIONS"):
+                    del std[g][k]
         if self.storage == "int":
             # explicit, so no reader has to guess the signedness of the samples (5.5, 7.2)
             std["ANALOG"]["FORMAT"] = ParamSpec("UNSIGNED" if self._analog_unsigned else "SIGNED",
@@ -661,7 +692,8 @@ class Writer:
     def _stored_analogs(self, values: np.ndarray) -> np.ndarray:
         """(n*S, A) caller values -> the values to store (codes for integer storage)."""
         first = self.frames * self.S
-        analog_encoding.check_finite(values, first)
+        if self.storage == "int":
+            analog_encoding.check_finite(values, first)
         if not self.raw_analogs:
             return analog_encoding.encode_physical(
                 values, self.analog_calibration, storage=self.storage,
@@ -821,83 +853,192 @@ def _recode_words(raw: bytes, src: NumberFormat, dst: NumberFormat, kind: int) -
     return dst.encode_reals(vals)
 
 
-def copy(src: Any, dst: Any, *, processor: str | None = None, pad: bool = False) -> None:
-    """Losslessly re-encode ``src`` into ``dst``.
+@contextlib.contextmanager
+def _unrepresentable(where: str) -> Iterator[None]:
+    """File content the writer cannot encode is an :class:`UnrepresentableError`, not the
+    ``ValueError`` the same check gives a caller's argument in :func:`write`."""
+    try:
+        yield
+    except ValueError as exc:
+        raise UnrepresentableError(f"cannot re-encode {where}: {exc}", code="UNREPRESENTABLE",
+                                   where=where) from exc
 
-    Every parameter and group record is re-written in its original order (also
-    duplicates, orphans and parameters the reader does not interpret) with its
-    raw name, group id, type, dims, value bytes, description and locked flag;
-    only ``POINT:DATA_START`` is updated. The header keeps its stated values
-    (frames, scale, rate, events...) except the parameter and data pointers.
-    The data are the ``f.frame_count`` frames the reader resolves. With the
-    same processor (default) all value bytes are copied verbatim; with another
-    ``processor`` integers are byte-swapped and reals re-encoded (a DEC
-    reserved operand becomes NaN; VAX cannot hold NaN/inf, which raises
-    ``ValueError``).
+
+def _copy_records(f: Any, sfmt: NumberFormat, dfmt: NumberFormat) -> list[_Rec]:
+    """Every group and parameter record of ``f`` in file order, value bytes in ``dfmt``."""
+    index = f.parameter_index
+    names = {r.group_id: r.key for r in index.records if r.kind == "group"}
+    recs: list[_Rec] = []
+    for ref in index.records:
+        desc = index.description_bytes(ref)
+        if ref.kind == "group":
+            recs.append(_Rec("group", bytes(ref.name_raw), ref.group_id, ref.locked, desc))
+            continue
+        where = f"{names.get(ref.group_id, f'group id {ref.group_id}')}:{ref.key}"
+        with _unrepresentable(where):
+            raw = _recode_words(index.value_bytes(ref), sfmt, dfmt, ref.type)
+        recs.append(_Rec("param", bytes(ref.name_raw), ref.group_id, ref.locked, desc, ref.type,
+                         tuple(ref.dims), None, raw, max_dims=255))
+    return recs
+
+
+def _param_recs(recs: list[_Rec], group: str, name: str) -> list[_Rec]:
+    gids = {r.gid for r in recs if r.kind == "group" and r.key == group}
+    return [r for r in recs if r.kind == "param" and r.gid in gids and r.key == name]
+
+
+def _set_first_number(rec: _Rec, value: float, fmt: NumberFormat) -> None:
+    """Replace the first element of a numeric record's value (the count it states)."""
+    if not rec.raw or rec.type == -1:
+        return
+    size = _TYPE_SIZE[rec.type]
+    if len(rec.raw) < size:
+        return
+    if rec.type == 4:
+        head = fmt.encode_reals(np.array([value], np.float32))
+    elif rec.type == 2:
+        head = _u16_bytes(fmt, [int(value)])
+    else:
+        head = bytes([int(value) & 0xFF])
+    rec.raw = head + rec.raw[size:]
+
+
+def _state_decisions(f: Any, recs: list[_Rec], fmt: NumberFormat) -> None:
+    """Counts the reader settled from the file size, stated so the copy needs no size.
+
+    With frames, the copy's exact size settles the same conflicts the same way (and the
+    header words below are set to the decisions). A copy without frames has no size to
+    settle anything, so the count parameters that lost are rewritten to the decision.
     """
-    from .file import open as c3d_open
+    lay = f.layout
+    if lay.frame_count:
+        return
+    for group, name, value in (("POINT", "USED", lay.point_count),
+                               ("ANALOG", "USED", lay.analog_channel_count)):
+        for r in _param_recs(recs, group, name):
+            with _unrepresentable(f"{group}:{name}"):
+                _set_first_number(r, value, fmt)
+    h = f.header
+    header_says_float = math.isfinite(h.scale) and h.scale < 0
+    if lay.point_count or lay.analog_per_frame:
+        for r in _param_recs(recs, "POINT", "SCALE"):
+            if r.type == 4 and r.raw:
+                stated = float(fmt.reals(r.raw[:4])[0][0])
+                if not math.isfinite(stated) or stated == 0 or \
+                        (stated < 0) != (lay.storage == "float") or \
+                        header_says_float != (lay.storage == "float"):
+                    with _unrepresentable("POINT:SCALE"):
+                        _set_first_number(r, lay.scale, fmt)
 
-    with c3d_open(src, mode="lenient") as f:
-        sfmt = FORMATS[f.processor]
-        dfmt = FORMATS[processor or f.processor]
-        index = f.parameter_index
-        layout = f.layout
-        h = f.header
-        recs: list[_Rec] = []
-        data_start_recs: list[_Rec] = []
-        group_ids = {}
-        for ref in index.records:
-            desc = index.description_bytes(ref)
-            if ref.kind == "group":
-                recs.append(_Rec("group", bytes(ref.name_raw), ref.group_id, ref.locked, desc))
-                group_ids[ref.group_id] = ref.key
-                continue
-            raw = index.value_bytes(ref)
-            r = _Rec("param", bytes(ref.name_raw), ref.group_id, ref.locked, desc, ref.type,
-                     tuple(ref.dims), None, _recode_words(raw, sfmt, dfmt, ref.type))
-            recs.append(r)
-            if ref.key == "DATA_START" and ref.type == 2 and ref.data_size >= 2:
-                data_start_recs.append(r)
-        data_recs = [r for r in data_start_recs if group_ids.get(r.gid) == "POINT"]
-        section = _section(dfmt, recs) if recs else bytes([1, 0x50, 1, dfmt.code]).ljust(
-            BLOCK, b"\0")
-        blocks = len(section) // BLOCK
-        data_start = 2 + blocks
-        for r in data_recs:
-            rest = r.raw[2:]
-            r.raw = _u16_bytes(dfmt, [data_start]) + rest
-        if data_recs:
-            section = _section(dfmt, recs, blocks)
+
+def _copy_header(f: Any, sfmt: NumberFormat, dfmt: NumberFormat, data_start: int) -> bytes:
+    """Block 1 with its stated values, the data pointer, and the counts the reader decided."""
+    h, lay = f.header, f.layout
+    P, AS, S = lay.point_count, lay.analog_per_frame, lay.analog_samples_per_frame
+    if not AS:
+        AS, S = h.analog_per_frame if lay.analog_channel_count else 0, \
+            h.analog_samples_per_frame
+    scale = h.scale
+    if not math.isfinite(scale) or scale == 0 or (scale < 0) != (lay.storage == "float"):
+        scale = lay.scale if (P or AS) else scale
+    with _unrepresentable("the header"):
         if sfmt.name == dfmt.name:
             hb = bytearray(f.raw_header)
             hb[0] = 2
-            hb[16:18] = _u16_bytes(dfmt, [data_start])
-            header = bytes(hb)
-        else:
-            events = [(e.label.encode("latin-1")[:4].ljust(4, b" "), e.time, e.display)
-                      for e in h.events]
-            header = _header(dfmt, P=h.point_count, AS=h.analog_per_frame,
-                             first=h.first_frame, last=h.last_frame, max_gap=h.max_gap,
-                             scale=h.scale, data_start=data_start,
-                             S=h.analog_samples_per_frame, rate=h.frame_rate, events=events,
-                             label_range_key=h.label_range_key,
-                             label_range_block=h.label_range_block,
-                             event_key=h.event_label_key)
+            hb[2:6] = _u16_bytes(dfmt, [P, AS])
+            hb[16:20] = _u16_bytes(dfmt, [data_start, S])
+            if scale != h.scale or (scale == scale) != (h.scale == h.scale):
+                hb[12:16] = dfmt.encode_reals(np.array([scale], np.float32))
+            return bytes(hb)
+        events = [(e.label.encode("latin-1", "replace")[:4].ljust(4, b" "), e.time, e.display)
+                  for e in h.events]
+        return _header(dfmt, P=P, AS=AS, first=h.first_frame, last=h.last_frame,
+                       max_gap=h.max_gap, scale=scale, data_start=data_start, S=S,
+                       rate=h.frame_rate, events=events, label_range_key=h.label_range_key,
+                       label_range_block=h.label_range_block, event_key=h.event_label_key)
+
+
+def _copy_section(f: Any, recs: list[_Rec], fmt: NumberFormat) -> tuple[bytes, int]:
+    """The parameter section and the data start block it leaves (POINT:DATA_START set)."""
+    if not recs:
+        return bytes([1, 0x50, 1, fmt.code]).ljust(BLOCK, b"\0"), 3
+    names = {r.gid: r.key for r in recs if r.kind == "group"}
+
+    def encoded(blocks: int | None) -> bytes:
+        for r in recs:
+            with _unrepresentable(f"{names.get(r.gid, f'group id {r.gid}')}:{r.key}"
+                                  if r.kind == "param" else f"group {r.key}"):
+                r.encode(fmt)
+        with _unrepresentable("the parameter section"):
+            return _section(fmt, recs, blocks)
+
+    section = encoded(None)
+    data_start = 2 + len(section) // BLOCK
+    data_recs = [r for r in _param_recs(recs, "POINT", "DATA_START")
+                 if r.type == 2 and r.raw is not None and len(r.raw) >= 2]
+    for r in data_recs:
+        r.raw = _u16_bytes(fmt, [data_start]) + (r.raw or b"")[2:]
+    if data_recs:
+        section = encoded(len(section) // BLOCK)
+    return section, data_start
+
+
+def _copy_frames(f: Any, fh: BinaryIO, sfmt: NumberFormat, dfmt: NumberFormat) -> int:
+    """Write the ``f.frame_count`` frames the reader resolves; returns the bytes written."""
+    layout = f.layout
+    fb = layout.frame_bytes
+    n = layout.frame_count if layout.data_start_block > 0 else 0
+    written = 0
+    if fb and n:
+        step = max(1, (4 << 20) // fb)
+        kind = 2 if layout.storage == "int" else 4
+        for i in range(0, n, step):
+            j = min(n, i + step)
+            raw = f.read_raw_frames(i, j)
+            with _unrepresentable(f"the frame data (frames {i}..{j - 1})"):
+                fh.write(_recode_words(bytes(raw), sfmt, dfmt, kind))
+            written += (j - i) * fb
+    return written
+
+
+def copy(src: Any, dst: Any, *, processor: str | None = None, pad: bool = False) -> None:
+    """Losslessly re-encode ``src`` (opened leniently) into ``dst``.
+
+    Every parameter and group record is re-written in its original order (also
+    duplicates, orphans, parameters the reader does not interpret and more than 7
+    dimensions) with its raw name, group id, type, dims, value bytes, description
+    and locked flag; ``POINT:DATA_START`` is updated. The header keeps its stated
+    values (frames, rate, events...) except the parameter and data pointers and the
+    counts the reader decided (points, analog values per frame, samples per frame,
+    the storage sign of the scale). A copy without frames has no size to settle a
+    conflict the source's size settled: there ``POINT:USED``, ``ANALOG:USED`` and
+    ``POINT:SCALE`` are rewritten to the reader's decisions. The data are the
+    ``f.frame_count`` frames the reader resolves. With the same processor (default)
+    all value bytes are copied verbatim; with another ``processor`` integers are
+    byte-swapped and reals re-encoded (a DEC reserved operand becomes NaN).
+
+    Raises :class:`UnrepresentableError` (a :class:`C3DError`) naming the record
+    when the content cannot be written as it is: a record longer than its 16-bit
+    offset can span (:func:`c3dlazy.repair` splits those), a real VAX F cannot
+    hold (NaN, infinity, beyond 2**127), more than 255 parameter blocks.
+    ``ValueError``/``TypeError`` only for bad arguments (``processor``, ``dst``).
+    """
+    from .file import open as c3d_open
+
+    if processor is not None and processor not in FORMATS:
+        raise ValueError(f"processor must be one of {sorted(FORMATS)}, not {processor!r}")
+    with c3d_open(src, mode="lenient") as f:
+        sfmt = FORMATS[f.processor]
+        dfmt = FORMATS[processor or f.processor]
+        recs = _copy_records(f, sfmt, dfmt)
+        _state_decisions(f, recs, dfmt)
+        section, data_start = _copy_section(f, recs, dfmt)
+        header = _copy_header(f, sfmt, dfmt, data_start)
         fh, owns = _open_target(dst)
         try:
             fh.write(header)
             fh.write(section)
-            fb = layout.frame_bytes
-            n = layout.frame_count if layout.data_start_block > 0 else 0
-            written = 0
-            if fb and n:
-                step = max(1, (4 << 20) // fb)
-                kind = 2 if layout.storage == "int" else 4
-                for i in range(0, n, step):
-                    j = min(n, i + step)
-                    raw = f.read_raw_frames(i, j)
-                    fh.write(_recode_words(raw, sfmt, dfmt, kind))
-                    written += (j - i) * fb
+            written = _copy_frames(f, fh, sfmt, dfmt)
             end = (data_start - 1) * BLOCK + written
             if pad and end % BLOCK:
                 fh.write(b"\0" * (BLOCK - end % BLOCK))

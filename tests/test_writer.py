@@ -500,10 +500,11 @@ def test_corpus_copy_other_processor(path, processor):
     out = io.BytesIO()
     try:
         copy(path, out, processor=processor)
-    except ValueError as exc:
-        if processor == "dec" and "VAX F cannot represent" in str(exc):
-            pytest.skip(f"source holds reals VAX F cannot encode: {exc}")
-        raise
+    except c3dlazy.UnrepresentableError as exc:
+        # the source holds reals VAX F cannot encode: refused, naming the record
+        assert processor == "dec" and "VAX F cannot represent" in str(exc), exc
+        assert exc.code == "UNREPRESENTABLE" and exc.where
+        return
     with c3dlazy.open(path, mode="lenient") as src, _open(out.getvalue(), "lenient") as dst:
         assert dst.processor == processor
         _compare(src, dst)
