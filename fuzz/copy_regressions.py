@@ -62,7 +62,7 @@ def splice(data: bytes, group_id: int, name: bytes, new_record: bytes) -> bytes:
     out = bytearray((section[:4] + body).ljust(blocks * BLOCK, b"\0"))
     out[2] = blocks
     # POINT:DATA_START (group 2 in the source file) follows the section
-    for p, length, nm, gid in _records(bytes(out)):
+    for p, _length, nm, gid in _records(bytes(out)):
         if gid == 2 and nm.rstrip(b" ").upper() == b"DATA_START":
             n = len(nm)
             value_at = p + 2 + n + 2 + 2 + out[p + 2 + n + 3]
