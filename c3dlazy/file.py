@@ -32,6 +32,7 @@ from .errors import (
     TruncatedError,
     guard,
 )
+from .events import Events, events_dataframe, read_events
 from .header import BLOCK, Header, read_header
 from .layout import FrameLayout, resolve_layout
 from .limits import Limits
@@ -533,6 +534,18 @@ class C3DFile:
         """``POINT:UNITS`` (e.g. ``"mm"``); ``""`` when absent (data then usually in metres)."""
         units = self._index.strings("POINT:UNITS")
         return units[0] if units else ""
+
+    # -- derived views (each in its own module; parameters and lazy arrays only) ----------
+    @property
+    def events(self) -> Events:
+        """Header events and the ``EVENT`` group merged (:mod:`c3dlazy.events`)."""
+        if "events" not in self._cache:
+            self._cache["events"] = read_events(self, self._sink)
+        return self._cache["events"]
+
+    def events_dataframe(self):
+        """:attr:`events` as a pandas DataFrame (needs pandas)."""
+        return events_dataframe(self.events)
 
     def __repr__(self) -> str:
         state = "closed " if self._closed else ""
