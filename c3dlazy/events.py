@@ -210,7 +210,7 @@ def _contexts(f: Any, sink: Diagnostics) -> list[EventContext]:
     for i in range(n):
         rgb = tuple(colours[3 * i:3 * i + 3]) if colours is not None else ()
         out.append(EventContext(_pick(labels, i, ""), _pick(descs, i, ""), _pick(icons, i, None),
-                                rgb if len(rgb) == 3 else None))  # type: ignore[arg-type]
+                                rgb if len(rgb) == 3 else None))
     return out
 
 
