@@ -37,6 +37,7 @@ from .header import BLOCK, Header, read_header
 from .layout import FrameLayout, resolve_layout
 from .limits import Limits
 from .parameters import Group, Parameter, ParameterIndex, walk_records
+from .pointtypes import MarkerView, PointTypes, read_point_types
 from .source import SourceLike, StreamSource, make_source
 from .unsigned import UnsignedEngine
 
@@ -546,6 +547,20 @@ class C3DFile:
     def events_dataframe(self):
         """:attr:`events` as a pandas DataFrame (needs pandas)."""
         return events_dataframe(self.events)
+
+    @property
+    def point_types(self) -> PointTypes:
+        """Marker, angle, force, moment, power or scalar per point (:mod:`c3dlazy.pointtypes`)."""
+        if "point_types" not in self._cache:
+            self._cache["point_types"] = read_point_types(self, self._sink)
+        return self._cache["point_types"]
+
+    @property
+    def markers(self) -> MarkerView:
+        """The marker-only columns of :attr:`points`, lazy: ``f.markers[a:b]`` reads frames a..b."""
+        types = self.point_types
+        cols = types.indices("marker")
+        return MarkerView(self.points, cols, [types.labels[i] for i in cols])
 
     def __repr__(self) -> str:
         state = "closed " if self._closed else ""

@@ -1,0 +1,141 @@
+"""Which point labels are markers and which are computed quantities (C3D-FORMAT.md 8.1).
+
+``POINT:ANGLES``, ``FORCES``, ``MOMENTS``, ``POWERS`` and ``SCALARS`` list the labels
+of points that are not marker trajectories but 3-vectors computed by a model;
+``POINT:TYPE_GROUPS`` (pairs of parameter name and singular type name) may name more
+such lists (e.g. ``MODELED_MARKERS``). Every point listed nowhere is a marker.
+Reads parameters and the lazy point array only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .errors import Diagnostics, Severity, guard
+
+__all__ = ["MarkerView", "PointTypes", "read_point_types"]
+
+#: the lists the guide names, with the type each one gives its points
+STANDARD_TYPES = (("ANGLES", "angle"), ("FORCES", "force"), ("MOMENTS", "moment"),
+                  ("POWERS", "power"), ("SCALARS", "scalar"))
+MARKER = "marker"
+
+
+@dataclass(frozen=True)
+class PointTypes:
+    """``types[i]`` is the type of point ``i`` (``"marker"``, ``"angle"``, ...)."""
+
+    labels: tuple[str, ...]
+    types: tuple[str, ...]
+
+    def indices(self, kind: str) -> np.ndarray:
+        """Point indices (0-based, int64) of one type."""
+        return np.array([i for i, t in enumerate(self.types) if t == kind], dtype=np.int64)
+
+    def of(self, kind: str) -> list[str]:
+        return [lab for lab, t in zip(self.labels, self.types, strict=True) if t == kind]
+
+    @property
+    def by_type(self) -> Mapping[str, list[str]]:
+        out: dict[str, list[str]] = {}
+        for lab, t in zip(self.labels, self.types, strict=True):
+            out.setdefault(t, []).append(lab)
+        return out
+
+    markers = property(lambda self: self.of(MARKER))
+    angles = property(lambda self: self.of("angle"))
+    forces = property(lambda self: self.of("force"))
+    moments = property(lambda self: self.of("moment"))
+    powers = property(lambda self: self.of("power"))
+    scalars = property(lambda self: self.of("scalar"))
+
+    def __repr__(self) -> str:
+        counts = ", ".join(f"{k}={len(v)}" for k, v in self.by_type.items())
+        return f"<PointTypes {counts or 'no points'}>"
+
+
+def _type_lists(f: Any, sink: Diagnostics) -> list[tuple[str, str]]:
+    lists = list(STANDARD_TYPES)
+    names = f.parameter_index.strings("POINT:TYPE_GROUPS")
+    known = {k for k, _ in lists}
+    for i in range(0, len(names) - 1, 2):
+        param, kind = names[i].strip().upper(), names[i + 1].strip().lower()
+        if param and kind and param not in known:
+            lists.append((param, kind))
+            known.add(param)
+    if len(names) % 2:
+        sink.report("PARAM_VALUE_INVALID", "POINT:TYPE_GROUPS", f"POINT:TYPE_GROUPS holds "
+                    f"{len(names)} names, not pairs; the last one is ignored", raw=len(names),
+                    chosen=len(names) - 1, severity=Severity.INFO)
+    return lists
+
+
+def read_point_types(f: Any, sink: Diagnostics) -> PointTypes:
+    """The type of every point of the open file ``f``."""
+    with guard("reading the point types"):
+        labels = f.point_labels
+        types = [MARKER] * len(labels)
+        where: dict[str, list[int]] = {}
+        for i, lab in enumerate(labels):
+            where.setdefault(lab, []).append(i)
+        for param, kind in _type_lists(f, sink):
+            if f.parameter_index.find(f"POINT:{param}") is None:
+                continue
+            unknown = []
+            for lab in f.parameter_index.strings(f"POINT:{param}"):
+                if not lab:
+                    continue
+                hits = where.get(lab)
+                if hits is None:
+                    unknown.append(lab)
+                    continue
+                for i in hits:
+                    if types[i] == MARKER:
+                        types[i] = kind
+            if unknown:
+                sink.report("POINT_TYPE_LABEL_UNKNOWN", f"POINT:{param}",
+                            f"POINT:{param} names {len(unknown)} labels that are not point "
+                            f"labels (e.g. {unknown[0]!r})", raw=unknown[:10], chosen="ignored",
+                            severity=Severity.INFO)
+        return PointTypes(tuple(labels), tuple(types))
+
+
+class MarkerView:
+    """A lazy column selection of ``f.points`` (frames, len(columns), 3).
+
+    Indexing reads only the frames the first-axis index selects (through the lazy
+    point array), then keeps the selected points.
+    """
+
+    def __init__(self, points: Any, columns: np.ndarray, labels: list[str]) -> None:
+        self._points = points
+        self.columns = np.asarray(columns, dtype=np.int64)
+        self.labels = labels
+        self.shape = (points.shape[0], int(self.columns.size), *tuple(points.shape[2:]))
+        self.dtype = points.dtype
+
+    ndim = 3
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def __getitem__(self, key: Any) -> np.ndarray:
+        items = key if isinstance(key, tuple) else (key,)
+        first = items[0] if items else slice(None)
+        if first is Ellipsis or first is None:
+            return self[:][key]
+        rows = self._points[first]
+        if rows.ndim == len(self._points.shape) - 1:          # an int dropped the frame axis
+            return rows[self.columns][items[1:]]
+        return rows[:, self.columns][(slice(None), *items[1:])]
+
+    def __array__(self, dtype=None, copy=None) -> np.ndarray:
+        out = self[:]
+        return out if dtype is None else out.astype(dtype)
+
+    def __repr__(self) -> str:
+        return f"<MarkerView shape={self.shape} dtype={self.dtype}>"
