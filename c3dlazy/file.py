@@ -7,7 +7,7 @@ an array is sliced or a chunk is streamed.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, replace
 from types import MappingProxyType
 from typing import Any
@@ -33,6 +33,7 @@ from .errors import (
     guard,
 )
 from .events import Events, events_dataframe, read_events
+from .forceplates import ForcePlatform, force_platforms
 from .header import BLOCK, Header, read_header
 from .layout import FrameLayout, resolve_layout
 from .limits import Limits
@@ -547,6 +548,14 @@ class C3DFile:
     def events_dataframe(self):
         """:attr:`events` as a pandas DataFrame (needs pandas)."""
         return events_dataframe(self.events)
+
+    @property
+    def force_platforms(self) -> Sequence[ForcePlatform]:
+        """One :class:`~c3dlazy.forceplates.ForcePlatform` per plate, signals as stored
+        (``c3dlazy.forceplates.force_platforms(f, baseline=True)`` removes the ZERO baseline)."""
+        if "force_platforms" not in self._cache:
+            self._cache["force_platforms"] = force_platforms(self, self._sink)
+        return self._cache["force_platforms"]
 
     @property
     def point_types(self) -> PointTypes:
