@@ -359,7 +359,8 @@ def test_type4_without_cal_matrix(tmp_path) -> None:
 def test_used_beyond_type_entries(tmp_path) -> None:
     path = _plate_file(tmp_path, used=1)
     # USED patched to 3 plates with one TYPE entry: plates 2 and 3 are unusable
-    raw = bytearray(open(path, "rb").read())
+    with open(path, "rb") as fh:
+        raw = bytearray(fh.read())
     with c3dlazy.open(bytes(raw)) as f:
         at = f.parameters["FORCE_PLATFORM:USED"].data_offset
     raw[at:at + 2] = (3).to_bytes(2, "little")
