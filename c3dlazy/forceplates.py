@@ -327,7 +327,7 @@ class _Builder:
         f = self.f
         t = int(types.reshape(-1)[p]) if types is not None and types.size > p else None
         fp = ForcePlatform(p, t, f.analogs, baseline=self.baseline, rate=f.analog_rate,
-                           units=f.point_units, limit=f.limits.max_read_bytes,
+                           units=f.point_units, limit=f.read_cap,
                            samples_per_frame=f.analog_samples_per_frame)
         fp.zero = self.zero()
         if t is None:

@@ -441,6 +441,55 @@ def _times(f, p: _Pass) -> None:
     p.step("frame_numbers", lambda: bounded("frame_numbers", lambda: f.frame_numbers))
 
 
+#: derived arrays may outgrow their input: a plate's (samples, 3) float64 forces come from
+#: as little as one int16 channel per sample (24 bytes from 2)
+VIEW_FACTOR = 16
+#: plates whose arrays are read in full (the rest: a slice), so time stays linear
+VIEW_PLATES = 8
+
+
+def _view_array(name: str, arr, p: _Pass, full: bool) -> None:
+    nbytes = int(np.prod(arr.shape, dtype=object)) * arr.dtype.itemsize
+    if nbytes > VIEW_FACTOR * p.size + MEM_SLACK:
+        raise p.broken(name, f"declares {nbytes} bytes from a {p.size}-byte input")
+    out = p.step(name, lambda: np.asarray(arr[:] if full else arr[:2]))
+    if out is not None and out.nbytes > VIEW_FACTOR * p.size + MEM_SLACK:
+        raise p.broken(name, f"returned {out.nbytes} bytes from a {p.size}-byte input")
+    if full and arr.shape and arr.shape[0] > 1:
+        p.step(f"{name}[-1]", lambda: arr[-1])
+        p.step(f"{name}[[0, -1]]", lambda: arr[[0, -1]])
+
+
+def _views(f, p: _Pass) -> None:
+    """The derived views of issue 13 (skipped when this version does not have them)."""
+    cls = type(f)
+    if hasattr(cls, "events"):
+        ev = p.step("events", lambda: list(f.events))
+        for e in ev or ():
+            e.as_dict(), repr(e)
+        p.step("events.contexts", lambda: list(f.events.contexts))
+    if hasattr(cls, "point_types"):
+        p.step("point_types", lambda: repr(f.point_types))
+        if p.source != "stream" and hasattr(cls, "markers"):
+            m = p.step("markers", lambda: f.markers)
+            if m is not None:
+                _view_array("markers", m, p, True)
+    if hasattr(cls, "force_platforms"):
+        plates = p.step("force_platforms", lambda: f.force_platforms) or ()
+        for i, fp in enumerate(plates):
+            repr(fp), fp.usable, fp.diagnostic, fp.channels, fp.corners, fp.origin
+            if p.source == "stream":
+                p.step(f"plate {i} forces", lambda fp=fp: fp.forces[:1])
+                continue
+            for name in ("forces", "moments", "center_of_pressure", "free_moment", "raw"):
+                _view_array(f"plate {i} {name}", getattr(fp, name), p, i < VIEW_PLATES)
+    if hasattr(cls, "rotations"):
+        rot = p.step("rotations", lambda: f.rotations)
+        if rot is not None and p.source != "stream":
+            _view_array("rotations", rot, p, True)
+            _view_array("rotations.valid", rot.valid, p, True)
+
+
 def full_read(f, p: _Pass) -> None:
     """Read everything the promise lists from an open file ``f``."""
     p.step("header", lambda: _header(f, p))
@@ -458,6 +507,7 @@ def full_read(f, p: _Pass) -> None:
         _chunks(f, p)
     p.step("times", lambda: _times(f, p))
     p.step("accessors", lambda: _accessors(f, p))
+    p.step("views", lambda: _views(f, p))
     p.step("interpretation", lambda: _interpretation(f, p))
 
 
