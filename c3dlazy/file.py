@@ -39,6 +39,7 @@ from .layout import FrameLayout, resolve_layout
 from .limits import Limits
 from .parameters import Group, Parameter, ParameterIndex, walk_records
 from .pointtypes import MarkerView, PointTypes, read_point_types
+from .rotations import Rotations, read_rotations
 from .source import SourceLike, StreamSource, make_source
 from .unsigned import UnsignedEngine
 
@@ -573,6 +574,15 @@ class C3DFile:
         if "force_platforms" not in self._cache:
             self._cache["force_platforms"] = force_platforms(self, self._sink)
         return self._cache["force_platforms"]
+
+    @property
+    def rotations(self) -> Rotations | None:
+        """The ROTATION (6-DOF) section as a lazy (frames x RATIO, segments, 4, 4) array with
+        ``.valid`` and ``.reliability`` (:mod:`c3dlazy.rotations`); ``None`` without one."""
+        if "rotations" not in self._cache:
+            self._check_open()
+            self._cache["rotations"] = read_rotations(self, self._source, self._sink)
+        return self._cache["rotations"]
 
     @property
     def point_types(self) -> PointTypes:

@@ -796,12 +796,17 @@ def write(target: Any, points: Any = None, *, residuals: Any = None, camera_mask
         None if an is None else np.asarray(an, dtype=np.float64), A, storage=storage,
         raw=raw_analogs, scale=analog_scale, offset=analog_offset, gen_scale=gen_scale,
         unsigned=unsigned)
+    rot = _Rotations.make(options, F, point_rate, FORMATS.get(processor))
+    if rot is not None:
+        parameters = rot.group(parameters)
     with Writer(target, n_points=P, n_analog=A, analog_samples_per_frame=S,
                 analog_rate=analog_rate, point_rate=point_rate, storage=storage, scale=scale,
                 processor=processor, parameters=parameters, events=events,
                 point_labels=point_labels, analog_labels=analog_labels, n_frames=F,
                 analog_scale=cal.scale, analog_offset=cal.offset, gen_scale=cal.gen_scale,
                 raw_analogs=raw_analogs, **options) as w:
+        if rot is not None:
+            rot.place(w, F)          # before close() rewrites the parameter section
         step = _chunk_frames(4 * P + A * w.S)
         for i in range(0, F, step):
             j = min(F, i + step)
@@ -809,6 +814,83 @@ def write(target: Any, points: Any = None, *, residuals: Any = None, camera_mask
                            None if residuals is None else np.asarray(residuals)[i:j],
                            None if camera_masks is None else np.asarray(camera_masks)[i:j],
                            None if an is None else an[i * w.S:j * w.S])
+
+
+    if rot is not None:
+        rot.append(target)
+
+
+class _Rotations:
+    """``write(..., rotations=(F x ratio, R, 4, 4), rotation_ratio=1, rotation_reliability=
+    (F x ratio, R), rotation_labels=[...])``: the ROTATION section (C3D-FORMAT.md 5.9) after
+    the data, at the next block; a matrix with a NaN is stored invalid (reliability -1)."""
+
+    def __init__(self, values: bytes, R: int, ratio: int, rate: float, labels: list[str],
+                 frames: int) -> None:
+        self.values, self.R, self.ratio, self.labels = values, R, ratio, labels
+        self.rate, self.frames = rate, frames
+        self.start = ParamSpec(0, "int")
+        self.block = 0
+
+    @classmethod
+    def make(cls, options: dict, F: int, point_rate: float,
+             fmt: NumberFormat | None) -> _Rotations | None:
+        m = options.pop("rotations", None)
+        ratio = int(options.pop("rotation_ratio", 1))
+        rel = options.pop("rotation_reliability", None)
+        labels = options.pop("rotation_labels", None)
+        if m is None or fmt is None:
+            return None
+        m = np.asarray(m, dtype=np.float64)
+        if ratio < 1 or m.ndim != 4 or m.shape[2:] != (4, 4) or m.shape[0] != F * ratio:
+            raise ValueError(f"rotations must have shape ({F} x rotation_ratio, R, 4, 4), "
+                             f"not {m.shape}")
+        ok = np.isfinite(m).all(axis=(2, 3))
+        rel = np.where(ok, 0.0, -1.0) if rel is None else np.asarray(rel, dtype=np.float64)
+        if rel.shape != m.shape[:2]:
+            raise ValueError(f"rotation_reliability must have shape {m.shape[:2]}")
+        rel = np.where(ok, rel, -1.0)
+        cols = np.where(ok[..., None, None], m, 0.0).transpose(0, 1, 3, 2)  # column-major
+        vals = np.concatenate([cols.reshape(m.shape[0], m.shape[1], 16), rel[..., None]], -1)
+        R = m.shape[1]
+        names = [f"R{i + 1:03d}" for i in range(R)] if labels is None else list(labels)
+        return cls(fmt.encode_reals(vals.astype(np.float32).reshape(-1)), R, ratio,
+                   point_rate * ratio, names, F)
+
+    def group(self, parameters: Mapping[str, Any] | None) -> dict[str, Any]:
+        out = dict(parameters or {})
+        out["ROTATION"] = {"USED": ParamSpec(self.R, "int"), "DATA_START": self.start,
+                           "RATE": float(self.rate), "RATIO": ParamSpec(self.ratio, "int"),
+                           "FRAMES": ParamSpec(self.frames, "int"),
+                           "LABELS": list(self.labels) or [""]}
+        return out
+
+    def place(self, w: Writer, F: int) -> None:
+        if not w._seekable:
+            raise ValueError("rotations need a seekable target")
+        fb = (4 * w.P + w.A * w.S) * (2 if w.storage == "int" else 4)
+        self.block = w.data_start + -(-(F * fb) // BLOCK)
+        if self.block > 65535:
+            raise ValueError("the rotation section would start beyond block 65535")
+        self.start.value = self.block if self.block < 32768 else self.block - 65536
+
+    def append(self, target: Any) -> None:
+        at = (self.block - 1) * BLOCK
+        if isinstance(target, (str, os.PathLike)):
+            with open(target, "r+b") as fh:
+                self._write(fh, at)
+        else:
+            self._write(target, at)
+
+    def _write(self, fh: Any, at: int) -> None:
+        end = fh.seek(0, os.SEEK_END)
+        if end < at:
+            fh.write(b"\0" * (at - end))
+        fh.seek(at)
+        fh.write(self.values)
+        pad = -len(self.values) % BLOCK
+        fh.write(b"\0" * pad)
+        fh.flush()
 
 
 # -- copy ----------------------------------------------------------------------------------

@@ -1,0 +1,133 @@
+"""f.rotations: the ROTATION (6-DOF) section (C3D-FORMAT.md 5.9, 8.7), issue 13.
+
+Files are generated with the writer (no corpus file has the section); the byte layout is
+checked independently with struct, malformed sections by patching the bytes.
+"""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+import pytest
+
+import c3dlazy
+
+F, R, RATIO = 12, 3, 2
+
+
+def _read(path: str) -> bytes:
+    with open(path, "rb") as fh:
+        return fh.read()
+
+
+def _matrices(seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    m = rng.normal(size=(F * RATIO, R, 4, 4))
+    m[..., 3, :] = (0, 0, 0, 1)
+    m[5, 1] = np.nan                      # one invalid rotation
+    return m
+
+
+def _write(tmp_path, processor: str = "intel", seed: int = 0) -> tuple[str, np.ndarray]:
+    m = _matrices(seed)
+    pts = np.random.default_rng(seed).normal(size=(F, 2, 3))
+    path = str(tmp_path / f"rot-{processor}.c3d")
+    c3dlazy.write(path, pts, point_rate=100.0, rotations=m, rotation_ratio=RATIO,
+                  rotation_labels=["pelvis", "thigh", "shank"], processor=processor)
+    return path, m
+
+
+@pytest.mark.parametrize("processor", ["intel", "dec", "mips"])
+def test_round_trip(tmp_path, processor: str) -> None:
+    path, m = _write(tmp_path, processor)
+    for mode in ("strict", "lenient"):
+        with c3dlazy.open(path, mode=mode) as f:
+            rot = f.rotations
+            assert rot.shape == (F * RATIO, R, 4, 4) and rot.ratio == RATIO
+            assert rot.labels == ["pelvis", "thigh", "shank"] and rot.rate == 200.0
+            got = np.asarray(rot)
+            valid = np.isfinite(m).all(axis=(2, 3))
+            np.testing.assert_array_equal(np.asarray(rot.valid), valid)
+            np.testing.assert_array_equal(got[valid], m.astype(np.float32)[valid])
+            assert np.isnan(got[~valid]).all()
+            np.testing.assert_array_equal(rot[7:9, 2], m.astype(np.float32)[7:9, 2])
+            assert np.isnan(rot.reliability[5, 1]) and rot.reliability[5, 0] == 0.0
+
+
+def test_layout_matches_the_standard(tmp_path) -> None:
+    """17 reals per rotation, column-major matrix then reliability, at ROTATION:DATA_START."""
+    path, m = _write(tmp_path)
+    data = _read(path)
+    with c3dlazy.open(path) as f:
+        start = (int(f["ROTATION:DATA_START"]) - 1) * 512
+        assert start >= f.layout.data_end
+    first = struct.unpack("<17f", data[start:start + 68])
+    np.testing.assert_array_equal(first[:16], m[0, 0].T.reshape(-1).astype(np.float32))
+    assert first[16] == 0.0
+    k = (5 * R + 1) * 68                                   # the invalid one
+    assert struct.unpack("<f", data[start + k + 64:start + k + 68])[0] < 0
+
+
+def test_no_rotation_group(tmp_path) -> None:
+    path = str(tmp_path / "plain.c3d")
+    c3dlazy.write(path, np.zeros((3, 1, 3)), point_rate=100.0)
+    with c3dlazy.open(path) as f:
+        assert f.rotations is None
+
+
+def _patched(path: str, key: str, value: int) -> bytes:
+    data = bytearray(_read(path))
+    with c3dlazy.open(path) as f:
+        at = f.parameters[key].data_offset
+    data[at:at + 2] = struct.pack("<h", value)
+    return bytes(data)
+
+
+def test_truncated_section(tmp_path) -> None:
+    path, m = _write(tmp_path)
+    data = _read(path)
+    with c3dlazy.open(path) as f:
+        start = (int(f["ROTATION:DATA_START"]) - 1) * 512
+    cut = data[:start + 5 * RATIO * R * 68 + 10]            # 5 whole frames and a bit
+    with c3dlazy.open(cut, mode="strict") as f, pytest.raises(c3dlazy.C3DError) as ei:
+        f.rotations  # noqa: B018
+    assert ei.value.code == "ROTATION_TRUNCATED"
+    with c3dlazy.open(cut, mode="lenient") as f:
+        rot = f.rotations
+        assert rot.shape == (5 * RATIO, R, 4, 4)
+        valid = np.isfinite(m[:10]).all(axis=(2, 3))
+        np.testing.assert_array_equal(np.asarray(rot)[valid], m[:10].astype(np.float32)[valid])
+        assert "ROTATION_TRUNCATED" in [d.code for d in f.diagnostics]
+
+
+def test_overlapping_the_point_data(tmp_path) -> None:
+    path, _ = _write(tmp_path)
+    with c3dlazy.open(path) as f:
+        ds = int(f["POINT:DATA_START"])
+    data = _patched(path, "ROTATION:DATA_START", ds)           # on top of the frames
+    with c3dlazy.open(data, mode="strict") as f, pytest.raises(c3dlazy.C3DError) as ei:
+        f.rotations  # noqa: B018
+    assert ei.value.code == "ROTATION_OVERLAP"
+    with c3dlazy.open(data, mode="lenient") as f:
+        assert f.rotations.shape[0] == 0
+        assert "ROTATION_OVERLAP" in [d.code for d in f.diagnostics]
+
+
+def test_data_start_in_the_header(tmp_path) -> None:
+    path, _ = _write(tmp_path)
+    data = _patched(path, "ROTATION:DATA_START", 1)
+    with c3dlazy.open(data, mode="strict") as f, pytest.raises(c3dlazy.C3DError) as ei:
+        f.rotations  # noqa: B018
+    assert ei.value.code == "ROTATION_INVALID"
+    with c3dlazy.open(data, mode="lenient") as f:
+        assert f.rotations.shape[1] == 0
+
+
+def test_hostile_counts_are_bounded(tmp_path) -> None:
+    path, _ = _write(tmp_path)
+    data = _patched(path, "ROTATION:USED", -1)                  # 65535 rotations per frame
+    with c3dlazy.open(data, mode="lenient") as f:
+        rot = f.rotations
+        assert rot.shape[0] == 0                                 # no frame fits the file
+        assert np.asarray(rot).size == 0
