@@ -75,33 +75,28 @@ def _type_lists(f: Any, sink: Diagnostics) -> list[tuple[str, str]]:
 
 
 def read_point_types(f: Any, sink: Diagnostics) -> PointTypes:
-    """The type of every point of the open file ``f``."""
+    """The type of every point of the open file ``f`` (the first list naming a label wins)."""
     with guard("reading the point types"):
         labels = f.point_labels
-        types = [MARKER] * len(labels)
-        where: dict[str, list[int]] = {}
-        for i, lab in enumerate(labels):
-            where.setdefault(lab, []).append(i)
-        for param, kind in _type_lists(f, sink):
-            if f.parameter_index.find(f"POINT:{param}") is None:
-                continue
-            unknown = []
-            for lab in f.parameter_index.strings(f"POINT:{param}"):
-                if not lab:
-                    continue
-                hits = where.get(lab)
-                if hits is None:
-                    unknown.append(lab)
-                    continue
-                for i in hits:
-                    if types[i] == MARKER:
-                        types[i] = kind
+        idx = f.parameter_index
+        lists = [(param, kind, idx.strings(f"POINT:{param}")) for param, kind in
+                 _type_lists(f, sink) if idx.find(f"POINT:{param}") is not None]
+        if not lists:            # memory: one shared string, no per-label bookkeeping
+            return PointTypes(tuple(labels), (MARKER,) * len(labels))
+        named: dict[str, str] = {}
+        for _, kind, strings in lists:
+            for lab in strings:
+                if lab:
+                    named.setdefault(lab, kind)
+        known = set(labels)
+        for param, _, strings in lists:
+            unknown = [lab for lab in strings if lab and lab not in known]
             if unknown:
                 sink.report("POINT_TYPE_LABEL_UNKNOWN", f"POINT:{param}",
                             f"POINT:{param} names {len(unknown)} labels that are not point "
                             f"labels (e.g. {unknown[0]!r})", raw=unknown[:10], chosen="ignored",
                             severity=Severity.INFO)
-        return PointTypes(tuple(labels), tuple(types))
+        return PointTypes(tuple(labels), tuple(named.get(lab, MARKER) for lab in labels))
 
 
 class MarkerView:

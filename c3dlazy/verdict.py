@@ -18,6 +18,10 @@ Validation record (``validate``)::
     error          {code, message} or null
     seconds        wall time of open + full decode
 
+Info record (``info_record``) also lists ``events`` ([``Event.as_dict()``]) and
+``force_platforms`` ([{index, type, usable, diagnostic, channels (1-based), corners,
+origin}]); either is ``{"error": {code, message}}`` when strict mode refuses the view.
+
 Verdicts: ``valid`` = no diagnostic of severity warn or error; ``warnings`` =
 read, but something was recovered or is inconsistent; ``invalid`` = refused (a
 :class:`C3DError` in the chosen mode, an unreadable input, a worker out of time
@@ -170,6 +174,20 @@ def _label(source: Any, name: str | None) -> str:
     return str(getattr(source, "name", source))
 
 
+def _safe(read: Any) -> Any:
+    """A derived view for the info record; a strict-mode refusal becomes its error record."""
+    try:
+        return read()
+    except C3DError as exc:
+        return {"error": error_record(exc.code, str(exc))}
+
+
+def _plate_record(fp: Any) -> dict[str, Any]:
+    return {"index": fp.index + 1, "type": fp.type, "usable": fp.usable,
+            "diagnostic": fp.diagnostic, "channels": [c + 1 for c in fp.channels],
+            "corners": jsonable(fp.corners.tolist()), "origin": jsonable(fp.origin.tolist())}
+
+
 def info_record(f: Any) -> dict[str, Any]:
     """The ``c3dlazy info --json`` record of an open file (metadata only, no frame data)."""
     h = f.header
@@ -188,6 +206,8 @@ def info_record(f: Any) -> dict[str, Any]:
         "groups": len(f.groups),
         "parameters": len(f.parameters),
         "header_events": [list(e) for e in h.events],
+        "events": _safe(lambda: [e.as_dict() for e in f.events]),
+        "force_platforms": _safe(lambda: [_plate_record(fp) for fp in f.force_platforms]),
         "point_labels": f.point_labels,
         "analog_labels": f.analog_labels,
         "interpretation": jsonable(dict(f.interpretation)),

@@ -45,3 +45,20 @@ def test_summary_counts_valid_samples_per_point() -> None:
     assert counts["RANK"] == 200 - 8          # the sample occludes RANK for 8 frames
     assert counts["HEAD"] == 200
     assert rec["frames_read"] == 200 and rec["verdict"] == "valid"
+
+
+def test_info_record_lists_events_and_plates() -> None:
+    import json
+
+    from conftest import corpus_path
+
+    import c3dlazy
+    from c3dlazy.verdict import info_record
+    with c3dlazy.open(corpus_path("c3d.org/sample_03/gait-pig-nz.c3d")) as f:
+        rec = json.loads(json.dumps(info_record(f), allow_nan=False))
+    assert [e["frame"] for e in rec["events"]][:2] == [77, 158]    # round(t*120)+1-300
+    assert [(p["type"], p["channels"][:2], p["usable"]) for p in rec["force_platforms"]] == [
+        (2, [1, 2], True), (2, [7, 8], True), (2, [13, 14], True)]
+    with c3dlazy.open(corpus_path("c3d.org/sample_11/evart.c3d"), mode="strict") as f:
+        rec = info_record(f)
+    assert rec["force_platforms"]["error"]["code"] == "FP_PARAM_MISSING"
