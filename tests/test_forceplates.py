@@ -241,12 +241,49 @@ def test_ezc3d_differs_on_unsigned_offsets_and_positive_az0() -> None:
         assert np.abs(m_ours - m_ez).max() > 0.1 * big
 
 
+def test_ezc3d_type1_moments_have_the_opposite_sign(tmp_path) -> None:
+    """ezc3d computes type-1 moments as F x CoP - Tz, the negative of the moment of the load
+    about the surface centre (CoP x F + Tz) that it reports for types 2-4; forces, COP and
+    free moment agree."""
+    ezc3d = pytest.importorskip("ezc3d")
+    path = _plate_file(tmp_path, kind=1, origin=(0.0, 0.0, -10.0), zero=(0, 0), with_point=True)
+    e = ezc3d.c3d(path, extract_forceplat_data=True)["data"]["platform"][0]
+    with c3dlazy.open(path) as f:
+        fp = f.force_platforms[0]
+        ok = np.isfinite(np.asarray(fp.center_of_pressure)).all(axis=1)
+        for ours, theirs in ((fp.forces, "force"), (fp.center_of_pressure, "center_of_pressure"),
+                             (fp.free_moment, "Tz")):
+            np.testing.assert_allclose(np.asarray(ours)[ok], e[theirs].T[ok], atol=1e-6)
+        np.testing.assert_allclose(np.asarray(fp.moments), -e["moment"].T, atol=1e-6)
+        ch = np.asarray(f.analogs, dtype=np.float64)
+        _, M, *_ = _reference(1, ch, [0.0, 0.0, -10.0], None)
+        np.testing.assert_allclose(np.asarray(fp.moments), M, rtol=1e-9, atol=1e-9)
+
+
+def test_ezc3d_type3_positive_az0_negates_the_sensor_spacing(tmp_path) -> None:
+    """With ORIGIN z > 0 ezc3d negates all of (a, b, az0); a and b are half sensor spacings,
+    so its type-3 moments are those of a plate with the sensors mirrored."""
+    ezc3d = pytest.importorskip("ezc3d")
+    pos = _plate_file(tmp_path, kind=3, channel=range(1, 9), origin=(120.0, 200.0, 50.0),
+                      n_analog=8, zero=(0, 0), with_point=True)
+    e = ezc3d.c3d(pos, extract_forceplat_data=True)["data"]["platform"][0]
+    with c3dlazy.open(pos) as f:
+        ours = np.asarray(f.force_platforms[0].moments)
+        ch = np.asarray(f.analogs, dtype=np.float64)
+    _, M, *_ = _reference(3, ch, [120.0, 200.0, 50.0], None)
+    np.testing.assert_allclose(ours, M, rtol=1e-9, atol=1e-6)
+    _, mirrored, *_ = _reference(3, ch, [-120.0, -200.0, -50.0], None)
+    np.testing.assert_allclose(e["moment"].T, mirrored, rtol=1e-6, atol=1e-3)
+    assert np.abs(ours - e["moment"].T).max() > 0.5 * np.abs(ours).max()
+
+
 # --------------------------------------------------------------------------- malformed
 
 
 def _plate_file(tmp_path, *, group: str = "FORCE_PLATFORM", kind: int = 2,
                 channel=(1, 2, 3, 4, 5, 6), corners=None, origin=(0.0, 0.0, -40.0),
-                cal=None, used: int = 1, zero=(1, 10), n_analog: int = 6) -> str:
+                cal=None, used: int = 1, zero=(1, 10), n_analog: int = 6,
+                with_point: bool = False) -> str:
     rng = np.random.default_rng(kind)
     frames, S = 40, 4
     an = rng.normal(0, 20, (frames * S, n_analog)).astype(np.float32)
@@ -266,8 +303,11 @@ def _plate_file(tmp_path, *, group: str = "FORCE_PLATFORM", kind: int = 2,
         params[group]["CAL_MATRIX"] = ParamSpec(list(np.ravel(cal, order="F")), "float",
                                                 dims=(6, 6, 1))
     out = str(tmp_path / f"fp-{kind}-{group}.c3d")
-    c3dlazy.write(out, analogs=an, point_rate=100.0, analog_rate=400.0, parameters=params,
-                  point_labels=[], analog_samples_per_frame=S)
+    if kind == 3:                                      # load the four Fz sensors
+        an[:, 4:8] += np.linspace(20, 200, frames * S)[:, None].astype(np.float32)
+    pts = np.zeros((frames, 1, 3)) if with_point else None   # ezc3d wants a point
+    c3dlazy.write(out, pts, analogs=an, point_rate=100.0, analog_rate=400.0, parameters=params,
+                  point_labels=["M"] if with_point else [], analog_samples_per_frame=S)
     return out
 
 
