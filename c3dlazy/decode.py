@@ -17,7 +17,9 @@ from .layout import FrameLayout
 from .numbers import vax_to_ieee
 
 __all__ = [
+    "SENTINEL",
     "AnalogCalibration",
+    "FlagStats",
     "PointDecoder",
     "decode_analogs",
     "decode_points",
@@ -34,12 +36,53 @@ class AnalogCalibration:
     unsigned: np.ndarray | None = None   # per channel: integer samples read as uint16
 
 
+#: giant.c3d (c3d.org/sample_16) marks gaps with the coordinate 1.0e9 (C3D-FORMAT.md 5.4)
+SENTINEL = 1e9
+
+
+@dataclass
+class FlagStats:
+    """What one decode pass saw of the fourth-word flags (C3D-FORMAT.md 5.4, 9.2 #29).
+
+    ``flagged`` counts samples whose fourth word says invalid; over those, ``nonfinite``
+    counts non-finite coordinates and ``lo``/``hi`` bound the others (sentinels excluded).
+    """
+
+    samples: int = 0
+    flagged: int = 0
+    nonfinite: int = 0
+    lo: float = float("inf")
+    hi: float = float("-inf")
+
+    def add(self, samples: int, flagged_xyz: np.ndarray) -> None:
+        self.samples += samples
+        self.flagged += len(flagged_xyz)
+        if not len(flagged_xyz):
+            return
+        finite = np.isfinite(flagged_xyz)
+        self.nonfinite += int(flagged_xyz.size - np.count_nonzero(finite))
+        real = flagged_xyz[finite & (np.abs(flagged_xyz) < SENTINEL)]
+        if real.size:
+            self.lo = min(self.lo, float(real.min()))
+            self.hi = max(self.hi, float(real.max()))
+
+    @property
+    def all_invalid_but_real(self) -> bool:
+        """Every sample flagged, every coordinate finite, and the coordinates vary."""
+        return (self.samples > 0 and self.flagged == self.samples and self.nonfinite == 0
+                and self.hi > self.lo)
+
+
 class PointDecoder:
     """Decodes the point block of frame records for one file (holds the report-once state)."""
 
-    def __init__(self, layout: FrameLayout, sink: Diagnostics) -> None:
+    def __init__(self, layout: FrameLayout, sink: Diagnostics, keep_invalid: bool = False
+                 ) -> None:
         self.layout = layout
         self.sink = sink
+        #: ``invalid_points="keep"``: flagged points keep their stored coordinates (not
+        #: residuals or cameras); |coordinate| >= SENTINEL and non-finite stay missing
+        self.keep_invalid = keep_invalid
         self.scale = abs(layout.scale) if layout.scale else 1.0
         self._reported: set[str] = set()
 
@@ -52,7 +95,8 @@ class PointDecoder:
     #: frames per decode block: sized so one block's temporaries stay in the CPU cache
     BLOCK_BYTES = 1 << 19
 
-    def decode(self, raw_points: np.ndarray, want: tuple[bool, bool, bool] = (True, True, True)
+    def decode(self, raw_points: np.ndarray, want: tuple[bool, bool, bool] = (True, True, True),
+               stats: FlagStats | None = None
                ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
         """``raw_points`` (n, P, 4) as stored -> (xyz (n,P,3), residual (n,P), cameras (n,P)).
 
@@ -75,11 +119,11 @@ class PointDecoder:
             self._decode_block(raw_points[lo:hi],
                                xyz[lo:hi] if xyz is not None else scratch[:hi - lo],
                                None if res is None else res[lo:hi],
-                               None if cam is None else cam[lo:hi])
+                               None if cam is None else cam[lo:hi], stats)
         return xyz, res, cam
 
     def _decode_block(self, raw: np.ndarray, xyz: np.ndarray, res: np.ndarray | None,
-                      cam: np.ndarray | None) -> None:
+                      cam: np.ndarray | None, stats: FlagStats | None = None) -> None:
         lay = self.layout
         w = raw.dtype.itemsize
         if lay.storage == "int":
@@ -89,6 +133,7 @@ class PointDecoder:
             np.multiply(tmp, np.float32(lay.scale), out=xyz, casting="unsafe")
             w4 = raw[..., 3]
             missing = np.flatnonzero(w4 < 0)
+            flagged = missing
             unknown = None
             word = w4.astype(np.int32) if (res is not None or cam is not None) else None
         else:
@@ -114,6 +159,7 @@ class PointDecoder:
             # 0 <= W4 < 32767.0 is the common, standard case: everything else goes by index
             special = np.flatnonzero(bits >= np.uint32(0x46FFFE00))
             missing, unknown = self._classify_specials(w4f, special, xyz)
+            flagged = missing
             if not np.isfinite(np.add.reduce(xyz, axis=None)):
                 bad = np.flatnonzero(~np.isfinite(xyz).all(axis=-1))
                 if bad.size:
@@ -128,8 +174,13 @@ class PointDecoder:
             if res is not None or cam is not None:
                 with np.errstate(invalid="ignore", over="ignore"):
                     word = w4f.astype(np.int32)   # truncates; specials fixed by index below
-        if missing.size:
-            xyz.reshape(-1, 3)[missing] = np.nan
+        flat = xyz.reshape(-1, 3)
+        if stats is not None:
+            stats.add(flat.shape[0], flat[flagged])
+        if self.keep_invalid:
+            self._keep_flagged(flat, flagged)
+        elif missing.size:
+            flat[missing] = np.nan
         if res is not None:
             np.multiply(word & 0xFF, np.float32(self.scale), out=res, casting="unsafe")
             res.reshape(-1)[missing] = np.nan
@@ -140,6 +191,15 @@ class PointDecoder:
             cam.reshape(-1)[missing] = 0
             if unknown is not None and unknown.size:
                 cam.reshape(-1)[unknown] = 0
+
+    def _keep_flagged(self, flat: np.ndarray, flagged: np.ndarray) -> None:
+        """``invalid_points="keep"``: only non-finite and sentinel coordinates are missing."""
+        if not flat.size:
+            return
+        with np.errstate(invalid="ignore"):
+            bad = ~(np.abs(flat) < np.float32(SENTINEL)).all(axis=-1)   # NaN compares False
+        if bad.any():
+            flat[bad] = np.nan
 
     def _classify_specials(self, w4f: np.ndarray, idx: np.ndarray, xyz: np.ndarray
                            ) -> tuple[np.ndarray, np.ndarray]:
@@ -177,11 +237,11 @@ class PointDecoder:
 
 
 def decode_points(decoder: PointDecoder, records: np.ndarray, point_sel=slice(None),
-                  want=(True, True, True)):
+                  want=(True, True, True), stats: FlagStats | None = None):
     raw = records["points"][:, point_sel]
     if raw.ndim == 2:      # a single point selected by an int
         raw = raw[:, None, :]
-    return decoder.decode(raw, want)
+    return decoder.decode(raw, want, stats)
 
 
 def decode_raw_analogs(layout: FrameLayout, records: np.ndarray, sink: Diagnostics | None = None

@@ -17,7 +17,9 @@ import numpy as np
 from .arrays import FrameReader, LazyArray, TimeAxis
 from .calibration import SAMPLE_BYTES, analog_calibration
 from .decode import (
+    SENTINEL,
     AnalogCalibration,
+    FlagStats,
     PointDecoder,
     decode_analogs,
     decode_points,
@@ -115,7 +117,8 @@ class C3DFile:
 
     def __init__(self, source, owns: bool, header: Header, fmt, index: ParameterIndex,
                  layout: FrameLayout, interpretation: dict[str, Any], sink: Diagnostics,
-                 engine: UnsignedEngine, limits: Limits, name: str) -> None:
+                 engine: UnsignedEngine, limits: Limits, name: str,
+                 invalid_points: str = "flag") -> None:
         self._source = source
         self._owns = owns
         self.header = header
@@ -130,7 +133,10 @@ class C3DFile:
         self._closed = False
         self._cache: dict[str, Any] = {}
         self._reader = FrameReader(source, layout)
-        self._points = PointDecoder(layout, sink)
+        self.invalid_points = invalid_points
+        self._points = PointDecoder(layout, sink, keep_invalid=invalid_points == "keep")
+        self._flags_checked = False
+        self._pass_stats: FlagStats | None = None
         self._calibration: AnalogCalibration | None = None
 
     # -- context management -----------------------------------------------------------
@@ -319,7 +325,14 @@ class C3DFile:
                 shape = {0: (len(recs), 0, 3), 1: (len(recs), 0), 2: (len(recs), 0)}[which]
                 return np.zeros(shape, dtype=np.uint8 if which == 2 else np.float32)
             want = tuple(i == which for i in range(3))
-            return decode_points(dec, recs, sel, want)[which]
+            # a decode of every sample of every point can settle ALL_POINTS_INVALID (5.4)
+            whole = (not self._flags_checked and len(recs) == F and isinstance(sel, slice)
+                     and range(*sel.indices(P)) == range(P))
+            stats = FlagStats() if whole else None
+            out = decode_points(dec, recs, sel, want, stats)[which]
+            if stats is not None:
+                self._conclude_flags(stats)
+            return out
 
         def ana(recs, sel):
             if not lay.analog_per_frame:
@@ -425,11 +438,64 @@ class C3DFile:
                                      code="LIMIT_READ_BYTES", where="frames")
         return self._source.read(self.layout.frame_offset(start), n, f"frames {start}..{stop}")
 
-    def _chunk(self, start: int, recs: np.ndarray) -> Chunk:
+    def _conclude_flags(self, stats: FlagStats) -> None:
+        """Report ``ALL_POINTS_INVALID`` once, from a pass over every point sample (5.4)."""
+        if self._flags_checked:
+            return
+        self._flags_checked = True
+        claim = stats.all_invalid_but_real
+        self._interp["all_points_invalid"] = claim
+        if claim:
+            kept = self.invalid_points == "keep"
+            self._sink.report(
+                "ALL_POINTS_INVALID", "data section (fourth words)",
+                f"every one of the {stats.samples} point samples is flagged invalid while the "
+                f"coordinates are finite and vary ({stats.lo:g} .. {stats.hi:g}); "
+                + ("their stored coordinates are returned (invalid_points='keep'; "
+                   f"|coordinate| >= {SENTINEL:g} missing)" if kept else
+                   "read as missing (the flag); open(..., mode='lenient', "
+                   "invalid_points='keep') returns the stored coordinates"),
+                raw=stats.samples, chosen="kept" if kept else "missing")
+
+    def all_points_invalid(self) -> bool:
+        """Whether every sample of every point is flagged invalid while the coordinates
+        are finite and vary (C3D-FORMAT.md 5.4): one bounded pass over the data section.
+
+        The same check runs by itself on the first decode of all points (``f.points[:]``,
+        ``np.asarray(f.residuals)``, or ``iter_chunks`` run to the end) and then reports
+        ``ALL_POINTS_INVALID``; this method runs it on demand. Not for non-seekable
+        streams (their frames can be read once, by ``iter_chunks``).
+        """
+        self._check_open()
+        if "all_points_invalid" in self._interp:
+            return bool(self._interp["all_points_invalid"])
+        lay = self.layout
+        if not lay.point_count or not lay.frame_count:
+            return False
+        step = max(1, (32 << 20) // max(1, lay.frame_bytes))
+        stats = FlagStats()
+        with guard("checking the point flags"):
+            for lo in range(0, lay.frame_count, step):
+                hi = min(lay.frame_count, lo + step)
+                decode_points(self._points, self._reader.records(lo, hi),
+                              want=(False, False, False), stats=stats)
+                if hasattr(self._source, "release"):
+                    self._source.release(lay.frame_offset(lo), (hi - lo) * lay.frame_bytes)
+                if stats.flagged < stats.samples:
+                    break                 # one valid sample settles it
+            else:
+                self._conclude_flags(stats)
+                return bool(self._interp["all_points_invalid"])
+        self._flags_checked = True
+        self._interp["all_points_invalid"] = False
+        return False
+
+    def _chunk(self, start: int, recs: np.ndarray, stats: FlagStats | None = None) -> Chunk:
         lay = self.layout
         n = len(recs)
         if lay.point_count:
-            xyz, res, cam = decode_points(self._points, recs)
+            xyz, res, cam = decode_points(self._points, recs,
+                                          stats=stats if stats is not None else self._pass_stats)
         else:
             xyz = np.zeros((n, 0, 3), np.float32)
             res = np.zeros((n, 0), np.float32)
@@ -452,12 +518,25 @@ class C3DFile:
             raise ValueError("frames must be a positive int")
         self._check_open()
         chunks = self._iter_chunks(frames)
+        # a pass over every frame settles ALL_POINTS_INVALID (5.4); each pass has its own
+        # counters, handed to the decoder only while this pass decodes
+        stats = FlagStats() if not self._flags_checked and self.point_count else None
+        expected = 0
         while True:
             # guarded per chunk: the consumer's code between chunks runs in its own context
             with guard("iter_chunks"):
-                chunk = next(chunks, None)
-            if chunk is None:
-                return
+                self._pass_stats = stats
+                try:
+                    chunk = next(chunks, None)
+                finally:
+                    self._pass_stats = None
+                if chunk is None:
+                    if stats is not None and expected == self.layout.frame_count:
+                        self._conclude_flags(stats)
+                    return
+                if chunk.start != expected:
+                    stats = None
+                expected = chunk.stop
             yield chunk
 
     def _iter_chunks(self, frames: int) -> Iterator[Chunk]:
@@ -572,8 +651,12 @@ def _peek(src, size: int | None):
     return peek
 
 
+INVALID_POINTS = ("flag", "keep")
+
+
 def open(source: SourceLike, mode: str = "strict", limits: Limits | None = None, *,
-         backend: str | None = None, unsigned: bool | None = None) -> C3DFile:
+         backend: str | None = None, unsigned: bool | None = None,
+         invalid_points: str = "flag") -> C3DFile:
     """Open a C3D file from a path, a bytes-like object or a binary file object.
 
     Parameters
@@ -593,6 +676,14 @@ def open(source: SourceLike, mode: str = "strict", limits: Limits | None = None,
         open), ``"stream"`` (read forward only).
     unsigned:
         ``None`` detects unsigned files, ``True``/``False`` forces the reading.
+    invalid_points:
+        ``"flag"`` (default): a point whose fourth word says invalid is missing (NaN).
+        ``"keep"`` (lenient mode only): such points return their stored coordinates,
+        for captures that flag every sample while storing real trajectories
+        (c3d.org/sample_16, ``ALL_POINTS_INVALID``); coordinates with
+        ``|v| >= 1e9`` (giant.c3d's gap sentinel) or non-finite stay missing, and
+        residuals/cameras still follow the flag. Chosen once, honoured by every
+        decode path (lazy arrays, ``iter_chunks``).
 
     Raises
     ------
@@ -600,6 +691,11 @@ def open(source: SourceLike, mode: str = "strict", limits: Limits | None = None,
         (or a subclass) for every problem with the file's content; no other
         exception type escapes for any input bytes.
     """
+    if invalid_points not in INVALID_POINTS:
+        raise ValueError(f"invalid_points must be one of {INVALID_POINTS}, not {invalid_points!r}")
+    if invalid_points == "keep" and mode != "lenient":
+        raise ValueError("invalid_points='keep' ignores the file's validity flags: a lenient-"
+                         "mode recovery (C3D-FORMAT.md 9.3); use mode='lenient'")
     limits = limits or Limits()
     sink = Diagnostics(mode, limits.max_diagnostics)
     engine = UnsignedEngine(unsigned, sink)
@@ -616,7 +712,7 @@ def open(source: SourceLike, mode: str = "strict", limits: Limits | None = None,
             layout, interp = resolve_layout(header, index, fmt, size, sink, limits, engine,
                                             peek=_peek(src, size))
             return C3DFile(src, owns, header, fmt, index, layout, interp, sink, engine,
-                           limits, str(name))
+                           limits, str(name), invalid_points=invalid_points)
     except C3DError:
         if owns:
             src.close()
