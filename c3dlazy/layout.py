@@ -170,16 +170,37 @@ def _count(index: ParameterIndex, key: str, engine: UnsignedEngine, sink: Diagno
 
 
 def _real(index: ParameterIndex, key: str, sink: Diagnostics) -> float | None:
+    """The first element of a numeric parameter, as stored (it may be non-finite)."""
     p = index.find(key)
     if p is None:
         return None
-    v = _first_number(p, sink)
-    if v is not None and not math.isfinite(v):
-        sink.report("PARAM_VALUE_INVALID", p.key, f"{p.key} = {v} is not finite", raw=v,
-                    chosen="ignored", severity=Severity.ERROR,
-                    error=InvalidParameterError)
+    return _first_number(p, sink)
+
+
+#: a rate at or above this is not a sampling rate (C3D-FORMAT.md 9.2 #22)
+MAX_RATE = 1e7
+
+
+def _rate(index: ParameterIndex, key: str, sink: Diagnostics, needed: bool) -> float | None:
+    """A usable rate from ``key``, else ``None``; a bad rate only warns (9.2 #22).
+
+    ``needed``: the rate matters (points or channels present); a bad rate of an unused
+    section (``ANALOG:RATE`` 0 without channels, as in c3d.org/sample_16) is not reported.
+    """
+    p = index.find(key)
+    if p is None:
         return None
-    return v
+    if p.type_code == -1 or p.flat().size == 0:
+        sink.report("RATE_INVALID", p.key, f"{p.key} holds no number; ignored",
+                    raw=list(p.dims), chosen="fallback")
+        return None
+    v = float(p.flat()[0])
+    if math.isfinite(v) and 0 < v < MAX_RATE:
+        return v
+    if needed:
+        sink.report("RATE_INVALID", p.key, f"{p.key} = {v} is not a rate (finite, > 0, < 1e7); "
+                    "ignored", raw=v, chosen="fallback")
+    return None
 
 
 # -- resolution ----------------------------------------------------------------
@@ -371,9 +392,10 @@ def _data_start(c: _Ctx, pb: int, params_end: int, fb: int,
     return 0, "none", info
 
 
-def _choose_by_fit(c: _Ctx, code: str, where: str, options: dict[str, tuple], d_block: int,
-                   frames: int | None, describe: str) -> str:
-    """Pick among layout options ``name -> (P, AS, w)`` by the declared frames' fit."""
+def _rank_by_fit(c: _Ctx, options: dict[str, tuple], d_block: int, frames: int | None
+                 ) -> tuple[str, bool]:
+    """The option ``name -> (P, AS, w)`` the declared frames fit best, and whether that is
+    decisive (it fits, closer than the others, within a block plus a frame)."""
     scored = {}
     for name, (p, a_s, w) in options.items():
         fb = (4 * p + a_s) * w
@@ -383,6 +405,13 @@ def _choose_by_fit(c: _Ctx, code: str, where: str, options: dict[str, tuple], d_
     decisive = c.size is not None and frames is not None and scored[best][0] and (
         len(ranked) == 1 or scored[ranked[1]] != scored[best]) and scored[best][1] < BLOCK + max(
         (4 * options[best][0] + options[best][1]) * options[best][2], 1)
+    return best, bool(decisive)
+
+
+def _choose_by_fit(c: _Ctx, code: str, where: str, options: dict[str, tuple], d_block: int,
+                   frames: int | None, describe: str) -> str:
+    """Pick among layout options ``name -> (P, AS, w)`` by the declared frames' fit."""
+    best, decisive = _rank_by_fit(c, options, d_block, frames)
     c.sink.report(code, where, f"{describe}; the file size selects {best} {options[best]}"
                   if decisive else f"{describe}; the file size cannot decide, using {best}",
                   raw={k: v for k, v in options.items()}, chosen=best,
@@ -650,7 +679,18 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
 
     # -- storage and scale (5.2, 5.3) --------------------------------------------
     ps = _real(index, "POINT:SCALE", sink)
+    if ps is not None and not math.isfinite(ps):
+        sink.report("SCALE_INVALID", "POINT:SCALE", f"POINT:SCALE = {ps} is not finite; "
+                    "using the header scale, else the storage the file size gives",
+                    raw=ps, chosen="header / file size", severity=Severity.ERROR,
+                    error=InvalidDataError)
+        ps = None
     hs = h.scale if math.isfinite(h.scale) else None
+    if ps is None and hs is None and (P or h.analog_per_frame):
+        sink.report("SCALE_INVALID", "header words 7-8", f"header scale {h.scale} is not "
+                    "finite and there is no POINT:SCALE; the file size gives the storage",
+                    raw=h.scale, chosen="file size", severity=Severity.ERROR,
+                    error=InvalidDataError, offset=12)
     scale = ps if ps is not None else hs
     scale_source = "POINT:SCALE" if ps is not None else "header"
     if ps is not None and hs is not None and ps != 0 and hs != 0 and abs(abs(ps) - abs(hs)) > \
@@ -664,16 +704,29 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
     storage = "float" if (scale is not None and scale < 0) else "int"
 
     # -- rates and analog counts (6.5) --------------------------------------------
-    point_rate_par = _real(index, "POINT:RATE", sink)
-    point_rate = point_rate_par if point_rate_par and point_rate_par > 0 else h.frame_rate
-    if not (math.isfinite(point_rate) and point_rate > 0):
-        if P or h.analog_per_frame:
+    frames_present = bool(P or h.analog_per_frame)
+    point_rate_par = _rate(index, "POINT:RATE", sink, frames_present)
+    header_rate = h.frame_rate if math.isfinite(h.frame_rate) and \
+        0 < h.frame_rate < MAX_RATE else None
+    if point_rate_par is not None:
+        point_rate = point_rate_par
+        interp["point_rate_source"] = "POINT:RATE"
+    elif header_rate is not None:
+        point_rate = header_rate
+        interp["point_rate_source"] = "header"
+        if index.find("POINT:RATE") is not None and frames_present:
+            sink.report("RATE_FALLBACK", "POINT:RATE", f"using the header rate {header_rate:g}",
+                        raw=None, chosen=header_rate)
+    else:
+        if frames_present:
             sink.report("RATE_INVALID", "POINT:RATE / header words 11-12",
-                        f"no usable point rate (parameter {point_rate_par}, header "
-                        f"{h.frame_rate}); times are unavailable", raw=h.frame_rate, chosen=0.0)
+                        f"no usable point rate (POINT:RATE absent or invalid, header "
+                        f"{h.frame_rate}); times are unavailable", raw=h.frame_rate,
+                        chosen=0.0)
         point_rate = 0.0
-    analog_rate_par = _real(index, "ANALOG:RATE", sink)
+        interp["point_rate_source"] = "none"
     a_par, _ = _count(index, "ANALOG:USED", engine, sink)
+    analog_rate_par = _rate(index, "ANALOG:RATE", sink, bool(a_par or h.analog_per_frame))
     A, S, analog_options = _analog_counts(c, a_par, point_rate, analog_rate_par)
     for name, value, cap in (("points", P, limits.max_points),
                              ("analog channels", A, limits.max_analog_channels),
@@ -707,6 +760,16 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
         interp["analog_source"] = best
     if storage_ambiguous and (P or A * S):
         opts = {"int": (P, A * S, 2), "float": (P, A * S, 4)}
+        if P and scale == 0:
+            # 9.2 #21: integer points need a scale; only a decisive float layout is exempt
+            likely, decisive = _rank_by_fit(c, opts, d_block, declared)
+            if not (decisive and likely == "float"):
+                sink.report("SCALE_INVALID", scale_source if scale_source == "POINT:SCALE"
+                            else "header words 7-8",
+                            f"scale 0 with {P} points: integer coordinates cannot be scaled; "
+                            "storage from the file size, scale magnitude 1.0",
+                            raw=0.0, chosen=1.0, severity=Severity.ERROR,
+                            error=InvalidDataError)
         storage = _choose_by_fit(c, "FORMAT_AMBIGUOUS", "header words 7-8 / POINT:SCALE", opts,
                                  d_block, declared,
                                  f"scale header {hs} / POINT:SCALE {ps} does not give the storage")
@@ -744,6 +807,9 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
                         raw=analog_rate_par, chosen=analog_rate_par, severity=Severity.INFO)
     elif A:
         analog_rate = point_rate * S
+        if index.find("ANALOG:RATE") is not None:
+            sink.report("RATE_FALLBACK", "ANALOG:RATE", f"analog rate derived as point rate x S "
+                        f"= {analog_rate:g}", raw=None, chosen=analog_rate)
     analog_signed = _analog_signed(index, sink, engine)
 
     interp.update({
