@@ -4,16 +4,28 @@ or a value plus a diagnostic code). Test ids carry the row number: ``row21-stric
 
 Rows read differently from C3D-FORMAT.md 9.2 (and why):
 
-| row | reading | why |
-|---|---|---|
-| 6, 13, 25 | no failure column in 9.2: the test shows the check holds (walk stops at ``hard``; dimensions 128..255 are element counts; FB from Python ints refuses frames the bytes cannot hold) | nothing to raise or recover |
-| 18 | for *rates* row 22 wins over row 18: a char-typed or empty ``POINT:RATE`` only warns (``RATE_INVALID``) in both modes | the issue's rule "rates only warn, in both modes" |
-| 21 | a non-finite ``POINT:SCALE`` is ``SCALE_INVALID`` (strict raises); lenient falls back to the header scale when that is finite and non-zero, else to the storage the file size gives with magnitude 1.0 | the header copy is a second statement of the same value: using it is recovering, 1.0 would be inventing |
-| 21 | a zero scale with points is ``SCALE_INVALID`` in strict mode unless the file size decisively selects float storage (the row's "for integer data") | a zero scale can only be refused where integer data need it |
-| 22 | strict and lenient both fall back (``RATE_INVALID`` + ``RATE_FALLBACK``): POINT:RATE -> header rate, ANALOG:RATE -> POINT rate x S | "warn" in both columns: never raise |
-| 29 | the 1e9 sentinel is applied with ``invalid_points="keep"`` (lenient only); with the default, coordinates >= 1e9 of points flagged valid are returned as stored | 9.3 puts the sentinel among the lenient opt-ins |
-| 30 | DEC reserved operands in parameter *values* are decoded as NaN and then judged by the consumer (e.g. ``SCALE_INVALID``), not rejected at the walk | values are decoded lazily; the walk does not read them |
-| 32, 33, 35 | c3dlazy has no EVENT, FORCE_PLATFORM or ROTATION view yet: these parameters are exposed raw, and the test shows malformed ones are kept as stored and do not disturb the data in either mode | there is no consumer to warn or clip |
+* rows 6, 13, 25 -- 9.2 has no failure column: the test shows the check holds (the walk
+  stops at ``hard``; dimensions 128..255 are element counts; FB in Python ints refuses
+  frames the bytes cannot hold). Nothing to raise or recover.
+* row 18 -- for *rates* row 22 wins over row 18: a char-typed or empty ``POINT:RATE`` only
+  warns (``RATE_INVALID``) in both modes. Why: the issue's rule "rates only warn".
+* row 21 -- a non-finite ``POINT:SCALE`` is ``SCALE_INVALID`` (strict raises); lenient falls
+  back to the header scale when that is finite, else to the storage the file size gives
+  with magnitude 1.0. Why: the header copy states the same value again; using it is a
+  recovery, 1.0 would be invented.
+* row 21 -- a zero scale with points is ``SCALE_INVALID`` in strict mode unless the file
+  size decisively selects float storage. Why: the row's "for integer data".
+* row 22 -- both modes fall back and report (``RATE_INVALID`` + ``RATE_FALLBACK``):
+  POINT:RATE -> header rate, ANALOG:RATE -> point rate x S. Why: "warn" in both columns.
+* row 29 -- the 1e9 sentinel applies with ``invalid_points="keep"`` (lenient only); by
+  default a coordinate >= 1e9 of a point flagged valid is returned as stored. Why: 9.3
+  lists the sentinel among the lenient opt-ins.
+* row 30 -- reserved operands are tested in the frame data (NaN + report, both modes); a
+  parameter value decodes to NaN and its consumer judges it (e.g. ``SCALE_INVALID``).
+  Why: parameter values are decoded lazily, not by the walk.
+* rows 32, 33, 35 -- c3dlazy has no EVENT, FORCE_PLATFORM or ROTATION view yet: those
+  parameters are exposed raw; the test shows malformed ones are kept as stored and do not
+  disturb the data in either mode. Why: there is no consumer to warn or clip.
 """
 
 from __future__ import annotations
@@ -71,7 +83,7 @@ def _point_group(p: int = 1, *, scale: float | None = -1.0, rate: float | None =
 
 def _base(extra: list[bytes] = (), *, p: int = 1, n: int = N, data: bytes | None = None,
           recs: list[bytes] | None = None, **hdr) -> bytes:
-    records = (_point_group(p) if recs is None else recs) + list(extra)
+    records = [*(_point_group(p) if recs is None else recs), *extra]
     hdr.setdefault("points", p)
     hdr.setdefault("last", n)
     hdr.setdefault("scale", -1.0)
@@ -252,7 +264,7 @@ def row13(mode: str) -> None:
 
 def row14(mode: str) -> None:
     # the last record's data run past the end of the file (no data section)
-    recs = _point_group(frames=0) + [param_record("BIG", 1, 4, (255, 255), b"")]
+    recs = [*_point_group(frames=0), param_record("BIG", 1, 4, (255, 255), b"")]
     raw = build_c3d(recs, terminate=False, points=1, last=0, scale=-1.0)
     if mode == "strict":
         _raises(raw, "PARAM_DATA_TRUNCATED")
@@ -264,7 +276,7 @@ def row14(mode: str) -> None:
 
 def row15(mode: str) -> None:
     # group records without the description-length byte (misc/short-copy.c3d)
-    recs = [group_record("POINT", 1, "3-D", omit_desc_len=True)] + _point_group()[1:]
+    recs = [group_record("POINT", 1, "3-D", omit_desc_len=True), *_point_group()[1:]]
     with _opens(_base(recs=recs), mode) as f:
         assert "DESC_LENGTH_MISSING" in _codes(f)
         assert f.groups["POINT"].description in ("", "3-D")
@@ -389,6 +401,10 @@ def row22(mode: str) -> None:
         assert "POINT:RATE" in invalid and "ANALOG:RATE" in invalid
         assert _codes(f).count("RATE_FALLBACK") == 2
         _points_ok(f)
+    # a char-typed POINT:RATE (row 18 would raise; row 22 wins for rates)
+    recs = [*_point_group(rate=None), param_record("RATE", 1, -1, (3,), b"100")]
+    with _opens(_base(recs=recs, rate=50.0), mode) as f:
+        assert f.point_rate == 50.0 and "RATE_INVALID" in _codes(f)
     # no usable rate at all: times are unavailable, data still read
     with _opens(_base(recs=_point_group(rate=math.nan), rate=math.nan), mode) as f:
         assert f.point_rate == 0.0 and "RATE_INVALID" in _codes(f)
@@ -544,8 +560,8 @@ def row35(mode: str) -> None:
 
 
 def row36(mode: str) -> None:
-    recs = _point_group(p=2, labels=False) + [
-        param_record("LABELS", 1, -1, (4, 1), char_data(["ONLY"], 4))]
+    recs = [*_point_group(p=2, labels=False),
+            param_record("LABELS", 1, -1, (4, 1), char_data(["ONLY"], 4))]
     with _opens(_base(recs=recs, p=2), mode) as f:
         assert f.point_labels == ["ONLY", "P002"]
         assert "LABELS_SHORT" in _codes(f)
@@ -575,8 +591,10 @@ def test_every_row_is_covered() -> None:
     assert sorted(ROWS) == list(range(1, 39))
 
 
-@pytest.mark.parametrize("row,mode", [(r, m) for r in range(1, 39) for m in ("strict", "lenient")],
-                         ids=[f"row{r:02d}-{m}" for r in range(1, 39) for m in ("strict", "lenient")])
+_CASES = [(r, m) for r in range(1, 39) for m in ("strict", "lenient")]
+
+
+@pytest.mark.parametrize("row,mode", _CASES, ids=[f"row{r:02d}-{m}" for r, m in _CASES])
 def test_checklist(row: int, mode: str) -> None:
     ROWS[row](mode)
 
@@ -586,7 +604,7 @@ def test_checklist(row: int, mode: str) -> None:
 def test_9_3_unsigned_counts_in_both_modes() -> None:
     # a count negative when read signed is unsigned in both modes (it is not a guess)
     n = 40000
-    recs = _point_group(frames=None) + [int_param("FRAMES", 1, n - 65536)]
+    recs = [*_point_group(frames=None), int_param("FRAMES", 1, n - 65536)]
     raw = build_c3d(recs, data=_frames(n), points=1, last=n, scale=-1.0)
     for mode in ("strict", "lenient"):
         with _opens(raw, mode) as f:
