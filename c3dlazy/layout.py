@@ -182,7 +182,10 @@ MAX_RATE = 1e7
 
 
 def _rate(index: ParameterIndex, key: str, sink: Diagnostics, needed: bool) -> float | None:
-    """A usable rate from ``key``, else ``None``; a bad rate only warns (9.2 #22).
+    """A usable rate from ``key``, else ``None``; a bad rate value only warns (9.2 #22).
+
+    A parameter that holds no number (char-typed, empty) is a scalar-extraction failure
+    (9.2 #18: strict raises, lenient falls back).
 
     ``needed``: the rate matters (points or channels present); a bad rate of an unused
     section (``ANALOG:RATE`` 0 without channels, as in c3d.org/sample_16) is not reported.
@@ -190,11 +193,9 @@ def _rate(index: ParameterIndex, key: str, sink: Diagnostics, needed: bool) -> f
     p = index.find(key)
     if p is None:
         return None
-    if p.type_code == -1 or p.flat().size == 0:
-        sink.report("RATE_INVALID", p.key, f"{p.key} holds no number; ignored",
-                    raw=list(p.dims), chosen="fallback")
+    v = _first_number(p, sink)      # no number at all is row 18 (scalar extraction)
+    if v is None:
         return None
-    v = float(p.flat()[0])
     if math.isfinite(v) and 0 < v < MAX_RATE:
         return v
     if needed:

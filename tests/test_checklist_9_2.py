@@ -7,8 +7,9 @@ Rows read differently from C3D-FORMAT.md 9.2 (and why):
 * rows 6, 13, 25 -- 9.2 has no failure column: the test shows the check holds (the walk
   stops at ``hard``; dimensions 128..255 are element counts; FB in Python ints refuses
   frames the bytes cannot hold). Nothing to raise or recover.
-* row 18 -- for *rates* row 22 wins over row 18: a char-typed or empty ``POINT:RATE`` only
-  warns (``RATE_INVALID``) in both modes. Why: the issue's rule "rates only warn".
+* rows 18/22 -- a rate parameter that holds no number (char-typed, empty) is row 18 (strict
+  raises ``PARAM_TYPE_UNEXPECTED`` / ``PARAM_VALUE_INVALID``); a number that is not a rate
+  (non-finite, <= 0, >= 1e7) is row 22 (warn in both modes). Why: the rows' own checks.
 * row 21 -- a non-finite ``POINT:SCALE`` is ``SCALE_INVALID`` (strict raises); lenient falls
   back to the header scale when that is finite, else to the storage the file size gives
   with magnitude 1.0. Why: the header copy states the same value again; using it is a
@@ -401,10 +402,13 @@ def row22(mode: str) -> None:
         assert "POINT:RATE" in invalid and "ANALOG:RATE" in invalid
         assert _codes(f).count("RATE_FALLBACK") == 2
         _points_ok(f)
-    # a char-typed POINT:RATE (row 18 would raise; row 22 wins for rates)
+    # a char-typed POINT:RATE is not a bad rate but no number: row 18
     recs = [*_point_group(rate=None), param_record("RATE", 1, -1, (3,), b"100")]
-    with _opens(_base(recs=recs, rate=50.0), mode) as f:
-        assert f.point_rate == 50.0 and "RATE_INVALID" in _codes(f)
+    if mode == "strict":
+        _raises(_base(recs=recs, rate=50.0), "PARAM_TYPE_UNEXPECTED")
+    else:
+        with _opens(_base(recs=recs, rate=50.0), mode) as f:
+            assert f.point_rate == 50.0 and "PARAM_TYPE_UNEXPECTED" in _codes(f)
     # no usable rate at all: times are unavailable, data still read
     with _opens(_base(recs=_point_group(rate=math.nan), rate=math.nan), mode) as f:
         assert f.point_rate == 0.0 and "RATE_INVALID" in _codes(f)
