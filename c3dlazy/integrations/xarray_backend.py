@@ -160,42 +160,42 @@ def _strings(items: list[str]) -> np.ndarray:
     return out
 
 
-def _lazy(opener: _Opener, name: str, shape: tuple[int, ...], dtype: Any) -> Any:
-    return indexing.LazilyIndexedArray(C3DBackendArray(opener, name, shape, np.dtype(dtype)))
-
-
 def _variables(f: C3DFile, opener: _Opener, analog_chunk_frames: int) -> dict[str, xr.Variable]:
     F, P, A = f.frame_count, f.point_count, f.analog_channel_count
     S = f.analog_samples_per_frame
-    n_samples = F * S if A else 0
-    units = {"units": f.point_units} if f.point_units else {}
+    n_samples = F * S if A else 0         # no channels, no samples (as f.analog_times)
     analog_chunk = {"preferred_chunks": {"sample": max(1, S) * analog_chunk_frames}}
+
+    def lazy(name: str, dims: tuple[str, ...], shape: tuple[int, ...], dtype: Any,
+             attrs: dict[str, Any], encoding: dict[str, Any] | None = None) -> xr.Variable:
+        data = indexing.LazilyIndexedArray(C3DBackendArray(opener, name, shape, dtype))
+        return xr.Variable(dims, data, attrs, encoding=encoding)
+
+    units = {"units": f.point_units} if f.point_units else {}
     v = {
-        "points": xr.Variable(("frame", "point", "axis"), _lazy(opener, "points", (F, P, 3),
-                              np.float32), {"long_name": "marker coordinates", **units,
-                               "point_descriptions": _json(f.point_descriptions)}),
-        "residuals": xr.Variable(("frame", "point"), _lazy(opener, "residuals", (F, P),
-                                 np.float32), {"long_name": "marker residuals", **units}),
-        "camera_masks": xr.Variable(("frame", "point"), _lazy(opener, "camera_masks", (F, P),
-                                    np.uint8), {"long_name": "camera contribution mask",
-                                                "comment": "bit i set = camera i+1 saw it"}),
-        "time": xr.Variable(("frame",), _lazy(opener, "time", (F,), np.float64),
-                            {"units": "s", "long_name": "time from the first stored frame"}),
-        "analog_time": xr.Variable(("sample",), _lazy(opener, "analog_time", (n_samples,),
-                                   np.float64), {"units": "s", "long_name": "analog sample "
-                                                 "time from the first stored frame"},
-                                   encoding=analog_chunk),
+        "points": lazy("points", ("frame", "point", "axis"), (F, P, 3), np.float32,
+                       {"long_name": "marker coordinates", **units,
+                        "point_descriptions": _json(f.point_descriptions)}),
+        "residuals": lazy("residuals", ("frame", "point"), (F, P), np.float32,
+                          {"long_name": "marker residuals", **units}),
+        "camera_masks": lazy("camera_masks", ("frame", "point"), (F, P), np.uint8,
+                             {"long_name": "camera contribution mask",
+                              "comment": "bit i set = camera i+1 saw the marker"}),
+        "time": lazy("time", ("frame",), (F,), np.float64,
+                     {"units": "s", "long_name": "time from the first stored frame"}),
+        "analog_time": lazy("analog_time", ("sample",), (n_samples,), np.float64,
+                            {"units": "s", "long_name": "analog sample time from the first "
+                             "stored frame"}, analog_chunk),
     }
+    analog_attrs = {"long_name": "calibrated analog samples",
+                    "channel_units": _json(f.analog_units),
+                    "channel_descriptions": _json(f.analog_descriptions)}
     if A:
-        v["analogs"] = xr.Variable(("sample", "channel"),
-                                   _lazy(opener, "analogs", (n_samples, A), np.float32),
-                                   {"long_name": "calibrated analog samples",
-                                    "channel_units": _json(f.analog_units),
-                                    "channel_descriptions": _json(f.analog_descriptions)},
-                                   encoding=analog_chunk)
+        v["analogs"] = lazy("analogs", ("sample", "channel"), (n_samples, A), np.float32,
+                            analog_attrs, analog_chunk)
     else:
         v["analogs"] = xr.Variable(("sample", "channel"), np.zeros((0, 0), np.float32),
-                                   {"long_name": "calibrated analog samples"})
+                                   analog_attrs)
     return v
 
 
