@@ -166,3 +166,16 @@ def test_validate_bag_on_a_local_cluster(client) -> None:
     want = [verdict.validate(p) for p in paths]
     assert _without_seconds(got) == _without_seconds(want)
     assert [r["verdict"] for r in got][-1] == "invalid"
+
+
+def test_xarray_chunks_on_a_local_cluster(client, tmp_path: Path) -> None:
+    # the backend's variables travel to the worker processes as a path and reopen there
+    xr = pytest.importorskip("xarray")
+    from c3dlazy.integrations.xarray_backend import C3DBackendEntrypoint
+    F, P = 12_000, 4
+    path = write_capture(tmp_path / "xr.c3d", F, P)
+    with xr.open_dataset(path, engine=C3DBackendEntrypoint, chunks={"frame": 2000},
+                         analog_chunk_frames=2000) as ds:
+        pts, ana = client.compute([ds.points.data, ds.analogs.data])
+        np.testing.assert_array_equal(pts.result(timeout=180), expected_points(0, F, P))
+        np.testing.assert_array_equal(ana.result(timeout=180), expected_analogs(0, F * S))
