@@ -7,7 +7,7 @@ an array is sliced or a chunk is streamed.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, replace
 from types import MappingProxyType
 from typing import Any
@@ -34,10 +34,14 @@ from .errors import (
     TruncatedError,
     guard,
 )
+from .events import Events, events_dataframe, read_events
+from .forceplates import ForcePlatform, force_platforms
 from .header import BLOCK, Header, read_header
 from .layout import FrameLayout, resolve_layout
 from .limits import Limits
 from .parameters import Group, Parameter, ParameterIndex, walk_records
+from .pointtypes import MarkerView, PointTypes, read_point_types
+from .rotations import Rotations, read_rotations
 from .source import SourceLike, StreamSource, make_source
 from .unsigned import UnsignedEngine
 
@@ -629,6 +633,49 @@ class C3DFile:
         """``POINT:UNITS`` (e.g. ``"mm"``); ``""`` when absent (data then usually in metres)."""
         units = self._index.strings("POINT:UNITS")
         return units[0] if units else ""
+
+    # -- derived views (each in its own module; parameters and lazy arrays only) ----------
+    @property
+    def events(self) -> Events:
+        """Header events and the ``EVENT`` group merged (:mod:`c3dlazy.events`)."""
+        if "events" not in self._cache:
+            self._cache["events"] = read_events(self, self._sink)
+        return self._cache["events"]
+
+    def events_dataframe(self):
+        """:attr:`events` as a pandas DataFrame (needs pandas)."""
+        return events_dataframe(self.events)
+
+    @property
+    def force_platforms(self) -> Sequence[ForcePlatform]:
+        """One :class:`~c3dlazy.forceplates.ForcePlatform` per plate, signals as stored
+        (``c3dlazy.forceplates.force_platforms(f, baseline=True)`` removes the ZERO baseline)."""
+        if "force_platforms" not in self._cache:
+            self._cache["force_platforms"] = force_platforms(self, self._sink)
+        return self._cache["force_platforms"]
+
+    @property
+    def rotations(self) -> Rotations | None:
+        """The ROTATION (6-DOF) section as a lazy (frames x RATIO, segments, 4, 4) array with
+        ``.valid`` and ``.reliability`` (:mod:`c3dlazy.rotations`); ``None`` without one."""
+        if "rotations" not in self._cache:
+            self._check_open()
+            self._cache["rotations"] = read_rotations(self, self._source, self._sink)
+        return self._cache["rotations"]
+
+    @property
+    def point_types(self) -> PointTypes:
+        """Marker, angle, force, moment, power or scalar per point (:mod:`c3dlazy.pointtypes`)."""
+        if "point_types" not in self._cache:
+            self._cache["point_types"] = read_point_types(self, self._sink)
+        return self._cache["point_types"]
+
+    @property
+    def markers(self) -> MarkerView:
+        """The marker-only columns of :attr:`points`, lazy: ``f.markers[a:b]`` reads frames a..b."""
+        types = self.point_types
+        cols = types.indices("marker")
+        return MarkerView(self.points, cols, [types.labels[i] for i in cols])
 
     def to_dataframe(self, what: str = "points", frames: Any = None,
                      labels: Any = None) -> Any:
