@@ -15,6 +15,7 @@ from .errors import (
                      NotC3DError,
                      Severity,
                      TruncatedError,
+                     UnrepresentableError,
 )
 from .file import C3DFile, open
 from .header import Header, HeaderEvent
@@ -22,6 +23,7 @@ from .layout import FrameLayout
 from .limits import Limits
 from .parameters import Group, Parameter, ParameterNotFound
 from .push import PushReader
+from .repair import Fix, RepairReport, repair  # c3dlazy.repair is the function
 from .writer import ParamSpec, Writer, copy, write
 
 __version__ = "0.1.0"
@@ -30,6 +32,7 @@ __all__ = [
                      "C3DError",
                      "C3DFile",
                      "Diagnostic",
+                     "Fix",
                      "FrameLayout",
                      "Group",
                      "Header",
@@ -44,11 +47,14 @@ __all__ = [
                      "Parameter",
                      "ParameterNotFound",
                      "PushReader",
+                     "RepairReport",
                      "Severity",
                      "TruncatedError",
+                     "UnrepresentableError",
                      "Writer",
                      "__version__",
                      "copy",
                      "open",
+                     "repair",
                      "write",
 ]

@@ -29,9 +29,10 @@ from typing import Any
 
 import numpy as np
 
-from .errors import MODES, C3DError, Diagnostic, guard
+from .decode import FlagStats
+from .errors import C3DError, Diagnostic, guard
 from .feed import FrameFeed
-from .file import C3DFile, Chunk, parse
+from .file import C3DFile, Chunk, check_options, parse
 from .header import BLOCK, Header
 from .layout import FrameLayout
 from .limits import Limits
@@ -54,6 +55,8 @@ class PushReader:
         ``None`` detects unsigned files, ``True``/``False`` forces the reading.
     chunk_frames:
         Frames per chunk (cut so a chunk holds at most ``limits.max_chunk_bytes``).
+    invalid_points:
+        ``"flag"`` or ``"keep"`` (lenient only), as for :func:`c3dlazy.open`.
     name:
         What :attr:`name` answers (for records and logs).
 
@@ -67,9 +70,8 @@ class PushReader:
 
     def __init__(self, mode: str = "lenient", limits: Limits | None = None,
                  unsigned: bool | None = None, chunk_frames: int = 1024, *,
-                 name: str = "<push>") -> None:
-        if mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, not {mode!r}")
+                 invalid_points: str = "flag", name: str = "<push>") -> None:
+        check_options(mode, invalid_points)
         if isinstance(chunk_frames, bool) or not isinstance(chunk_frames, int) or \
                 chunk_frames < 1:
             raise ValueError("chunk_frames must be a positive int")
@@ -79,12 +81,14 @@ class PushReader:
         self._limits = limits or Limits()
         self._unsigned = unsigned
         self._chunk_frames = chunk_frames
+        self._invalid_points = invalid_points
         self._name = name
         self._src = FeedBuffer(max_buffer=self._limits.max_stream_header_bytes)
         self._need = BLOCK          # try the parse once this many bytes are there
         self._file: C3DFile | None = None
         self._frames: FrameFeed | None = None
         self._error: C3DError | None = None
+        self._stats: FlagStats | None = None   # ALL_POINTS_INVALID over the whole input
         self._closed = False
         self.bytes_received = 0
 
@@ -105,7 +109,7 @@ class PushReader:
                 if self._src.available >= self._need:
                     out += self._try_parse()
             if self._frames is not None and len(mv):
-                out += self._frames.push(mv)
+                out += self._decoding(self._frames.push, mv)
             return out
 
     def close(self) -> list[Chunk]:
@@ -126,23 +130,39 @@ class PushReader:
             out: list[Chunk] = []
             if self._file is None:
                 out += self._try_parse()
-            assert self._frames is not None
-            out += self._frames.finish()
+            assert self._frames is not None and self._file is not None
+            out += self._decoding(self._frames.finish)
+            if self._stats is not None and self.frames_done == self._file.frame_count:
+                self._file._conclude_flags(self._stats)
             return out
+
+    def _decoding(self, step, *args) -> list[Chunk]:
+        """Run a frame step with the pass's flag counters handed to the decoder (as
+        ``iter_chunks`` does), so a complete input settles ``ALL_POINTS_INVALID``."""
+        f = self._file
+        assert f is not None
+        f._pass_stats = self._stats
+        try:
+            return step(*args)
+        finally:
+            f._pass_stats = None
 
     def _try_parse(self) -> list[Chunk]:
         """Parse header and parameters from what arrived; ``[]`` while bytes are missing."""
         try:
-            f = parse(self._src, True, self._mode, self._limits, self._unsigned, self._name)
+            f = parse(self._src, True, self._mode, self._limits, self._unsigned, self._name,
+                      self._invalid_points)
         except NeedBytes as need:
             # every attempt asks for more than arrived, so attempts are few (block 1, the
             # parameter header, the parameter window) and each is O(bytes buffered)
             self._need = max(need.upto, self._src.available + 1)
             return []
         self._file = f
+        if f.point_count and not f._flags_checked:
+            self._stats = FlagStats()
         start, buffered = self._src.take_from(f.layout.data_offset)
         self._frames = FrameFeed(f, self._chunk_frames, start)
-        return self._frames.push(buffered)
+        return self._decoding(self._frames.push, buffered)
 
     def _check_feedable(self) -> None:
         if self._error is not None:

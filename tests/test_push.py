@@ -417,3 +417,18 @@ def test_stream_bytes_after_the_last_frame(n: int, what: str) -> None:
     with c3dlazy.open(raw, mode="lenient") as f:
         assert [(d.code, d.raw) for d in f.diagnostics if d.code == "TRAILING_BYTES"] == \
             [(d.code, d.raw) for d in trailing]
+
+
+@requires_corpus
+@pytest.mark.parametrize("invalid_points", ["flag", "keep"])
+def test_all_points_invalid_capture(invalid_points: str) -> None:
+    """c3d.org/sample_16/basketball.c3d flags every sample: the PushReader settles
+    ALL_POINTS_INVALID over the whole input and honours invalid_points as open() does."""
+    from conftest import corpus_path
+    data = corpus_path("c3d.org/sample_16/basketball.c3d").read_bytes()
+    r, got, err = assert_push_equals_pull(data, random_pieces(len(data), random.Random(7), 5000),
+                                          invalid_points=invalid_points)
+    assert err is None
+    assert "ALL_POINTS_INVALID" in [d.code for d in r.diagnostics]
+    pts = joined(got)["points"]
+    assert np.isnan(pts).all() == (invalid_points == "flag")
