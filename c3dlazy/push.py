@@ -298,6 +298,21 @@ class PushReader:
         return self.file.raw_header
 
     @property
+    def events(self) -> Any:
+        """Header events and the ``EVENT`` group (:attr:`c3dlazy.C3DFile.events`)."""
+        return self.file.events
+
+    @property
+    def force_platforms(self) -> Any:
+        """The force platforms as described by the parameters (their signals are in the
+        chunks' analogs)."""
+        return self.file.force_platforms
+
+    @property
+    def point_types(self) -> Any:
+        return self.file.point_types
+
+    @property
     def frame_count(self) -> int:
         return self.file.frame_count
 
