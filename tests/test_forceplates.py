@@ -447,3 +447,32 @@ def test_positive_origin_z_is_negated_and_reported(tmp_path) -> None:
         ch = np.asarray(f.analogs, dtype=np.float64)
         _, M, *_ = _reference(2, ch, [1.0, -2.0, 40.0], None)
         np.testing.assert_allclose(fp.moments[:], M, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("rel", ["c3d.org/sample_26/Walking_Hybrid_1_1.c3d",
+                                 "c3d.org/sample_26/Walking_Hybrid_2.c3d"])
+def test_positive_az0_cop_lies_under_the_foot(rel: str) -> None:
+    """Kistler plates with ORIGIN z = +48: negating az0 only (ours) puts the centre of
+    pressure next to the foot markers during stance; ezc3d's negated a, b mirror it away."""
+    ezc3d = pytest.importorskip("ezc3d")
+    path = corpus_path(rel)
+    ez = ezc3d.c3d(str(path), extract_forceplat_data=True)["data"]["platform"]
+    with c3dlazy.open(path) as f:
+        S = f.analog_samples_per_frame
+        markers = np.asarray(f.markers)
+        for fp, e in zip(f.force_platforms, ez, strict=True):
+            assert fp.type == 3 and fp.origin[2] < 0
+            cop = np.asarray(fp.center_of_pressure)
+            stance = np.nonzero(np.abs(np.asarray(fp.forces)[:, 2]) > 200)[0][::5]
+            assert stance.size > 10
+
+            def nearest(c):
+                d = []
+                for s in stance:
+                    xy = markers[s // S][:, :2]
+                    ok = np.isfinite(xy).all(axis=1)
+                    d.append(np.min(np.linalg.norm(xy[ok] - c[s, :2], axis=1)))
+                return float(np.median(d))
+
+            ours, theirs = nearest(cop), nearest(e["center_of_pressure"].T)
+            assert ours < 50 and ours < 0.5 * theirs, (ours, theirs)
