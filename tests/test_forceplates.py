@@ -466,7 +466,7 @@ def test_positive_az0_cop_lies_under_the_foot(rel: str) -> None:
             stance = np.nonzero(np.abs(np.asarray(fp.forces)[:, 2]) > 200)[0][::5]
             assert stance.size > 10
 
-            def nearest(c):
+            def nearest(c, stance=stance):
                 d = []
                 for s in stance:
                     xy = markers[s // S][:, :2]
