@@ -13,9 +13,11 @@ non-seekable stream
    numpy error settings;
 2. finishes in time linear in the file size (enforced by libFuzzer ``-timeout``
    and by the time budgets of the tests);
-3. allocates memory bounded by the input size plus the configured Limits
-   (checked here structurally: no returned array may be much larger than the
-   input; ``tests/test_memory.py`` measures the allocations);
+3. allocates memory bounded by the input size plus a fixed budget: the
+   tracemalloc peak of each pass (open and the full read, every source, streams
+   and the PushReader included) stays within ``MEM_BUDGET + MEM_FACTOR x input
+   size`` (64 MiB + 4 x input; the derived views of issue 13 within
+   ``VIEW_FACTOR``), and no returned array may be much larger than the input;
 4. never fabricates: every value comes from bytes that exist (ranges checked
    here against the input size) and a strict-mode failure that lenient mode
    recovers from leaves a WARN or ERROR diagnostic.
@@ -28,12 +30,16 @@ this does not hold; otherwise it returns one :class:`Outcome` per
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import io
 import os
+import random
 import re
 import tempfile
 import time
 import traceback
+import tracemalloc
+import zlib
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
@@ -44,6 +50,7 @@ import c3dlazy
 from c3dlazy.errors import C3DError, Diagnostics, Severity
 
 __all__ = [
+    "MEM_BUDGET",
     "MEM_FACTOR",
     "MEM_SLACK",
     "MODES",
@@ -54,10 +61,11 @@ __all__ = [
     "check",
     "check_params",
     "full_read",
+    "pieces",
     "replay",
 ]
 
-SOURCES = ("bytes", "mmap", "pread", "stream")
+SOURCES = ("bytes", "mmap", "pread", "stream", "push")
 MODES = ("strict", "lenient")
 
 #: a returned array may hold at most MEM_FACTOR x input size + MEM_SLACK bytes
@@ -65,6 +73,8 @@ MODES = ("strict", "lenient")
 #: int16 samples 2x the bytes they come from)
 MEM_FACTOR = 4
 MEM_SLACK = 64 * 1024
+#: the fixed part of the peak allocation bound of one pass (issue 9 item 1)
+MEM_BUDGET = 64 * 1024 * 1024
 #: error codes that are not "a recovery lenient mode must report": limits and
 #: misuse apply in both modes by design
 _BOTH_MODES = ("LIMIT_", "STREAM_", "CLOSED", "NOT_C3D", "FILE_TOO_SMALL")
@@ -127,6 +137,50 @@ class NonSeekable(io.RawIOBase):
         return chunk
 
 
+class MemoryMeter:
+    """tracemalloc peak of the allocations made since :meth:`start` (or the last mark).
+
+    Starts tracemalloc when it is off (and stops it again); when a caller already traces,
+    its peak is left alone and the figure is the traced peak above the start (an upper
+    bound of this pass's own peak).
+    """
+
+    def __init__(self, enabled: bool = True) -> None:
+        self.enabled = enabled
+        self.owner = False
+        self.base = 0
+        self.peak = 0          # the largest figure measured so far, bytes
+
+    def start(self) -> None:
+        if not self.enabled:
+            return
+        if not tracemalloc.is_tracing():
+            tracemalloc.start()
+            self.owner = True
+        self.base = tracemalloc.get_traced_memory()[0]
+
+    def mark(self) -> int:
+        """Bytes of the peak since the start / the last mark; restart from here."""
+        if not self.enabled or not tracemalloc.is_tracing():
+            return 0
+        current, peak = tracemalloc.get_traced_memory()
+        used = max(0, peak - self.base)
+        self.peak = max(self.peak, used)
+        if self.owner:
+            tracemalloc.reset_peak()
+        self.base = current if self.owner else self.base
+        return used
+
+    def stop(self) -> None:
+        if self.owner:
+            tracemalloc.stop()
+            self.owner = False
+
+
+def _unsigned(size: int) -> bool | None:
+    return (None, None, None, None, True, False, None)[size % 7]
+
+
 @dataclass
 class Outcome:
     """What happened to one (source, mode) pass."""
@@ -140,6 +194,10 @@ class Outcome:
     frames: int = 0
     chunk_frames: int = 0
     seconds: float = 0.0
+    peak_bytes: int = 0                                  # tracemalloc peak of the pass
+    chunks: list[tuple[int, int]] = field(default_factory=list)  # iter_chunks bounds
+    digest: str = ""                                     # of every decoded chunk
+    layout: tuple | None = None                          # what the data decode depends on
 
     @property
     def label(self) -> str:
@@ -150,13 +208,15 @@ class _Pass:
     """One open + full read; every step isolated so one C3DError does not hide others."""
 
     def __init__(self, data: bytes, source: str, mode: str, limits: c3dlazy.Limits | None,
-                 chunk_frames: int) -> None:
+                 chunk_frames: int, memory: bool = True) -> None:
+        self.meter = MemoryMeter(memory)
         self.data = data
         self.size = len(data)
         self.source = source
         self.mode = mode
         self.limits = limits
         self.chunk_frames = chunk_frames
+        self.forward = source in ("stream", "push")     # frames are read once, in order
         self.outcome = Outcome(source, mode, False)
 
     # -- helpers ---------------------------------------------------------------------
@@ -184,6 +244,16 @@ class _Pass:
             raise self.broken(name, f"returned {nbytes} bytes from a {self.size}-byte input "
                                     f"(bound {limit}): not backed by the input")
 
+    def memory(self, name: str, factor: int = MEM_FACTOR) -> None:
+        """Promise 3: the allocations of the steps since the last check stayed bounded."""
+        used = self.meter.mark()
+        self.outcome.peak_bytes = self.meter.peak
+        limit = MEM_BUDGET + factor * self.size
+        if used > limit:
+            raise self.broken(f"memory ({name})",
+                              f"peak traced allocation {used} bytes for a {self.size}-byte "
+                              f"input (bound {MEM_BUDGET} + {factor} x input = {limit})")
+
     def within(self, name: str, lo: int, n: int) -> None:
         if lo < 0 or n < 0 or lo + n > self.size:
             raise self.broken(name, f"value bytes {lo}..{lo + n} lie outside the "
@@ -205,7 +275,7 @@ class _Pass:
         else:
             raise ValueError(self.source)
         # the unsigned override (C3D-FORMAT.md 7) varies with the input: None, True, False
-        kw["unsigned"] = (None, None, None, None, True, False, None)[self.size % 7]
+        kw["unsigned"] = _unsigned(self.size)
         try:
             return c3dlazy.open(src, mode=self.mode, limits=self.limits, **kw)
         except C3DError as exc:
@@ -220,8 +290,14 @@ class _Pass:
 
     def run(self, path: str | None) -> Outcome:
         # the strictest float-error setting a caller may have: the reader must not depend on it
-        with np.errstate(all="raise"):
-            return self._run(path)
+        self.meter.start()
+        try:
+            with np.errstate(all="raise"):
+                out = self._run(path)
+            self.memory("the whole pass")
+            return out
+        finally:
+            self.meter.stop()
 
     def _run(self, path: str | None) -> Outcome:
         t0 = time.perf_counter()
@@ -398,32 +474,56 @@ def _arrays(f, p: _Pass) -> None:
             p.step(f"{name}[::-3]", lambda arr=arr: arr[::-3])
             p.step(f"{name}[[0, -1]]", lambda arr=arr: arr[[0, -1]])
             p.step(f"{name}[-1]", lambda arr=arr: arr[-1])
+        out = None          # the checker's own copy goes before the next array is read
+
+
+class _ChunkLog:
+    """Checks chunks as they come (in order, bounded, linear in number) and digests them."""
+
+    def __init__(self, p: _Pass, step: str) -> None:
+        self.p, self.step = p, step
+        self.n = 0
+        self.count = 0
+        self.bounds: list[tuple[int, int]] = []
+        self._digest = hashlib.blake2b(digest_size=16)
+
+    def take(self, ch) -> None:
+        p = self.p
+        if ch.start != self.n or ch.stop < ch.start:
+            raise p.broken(self.step, f"chunk {ch.start}..{ch.stop} after frame {self.n}")
+        self.n = ch.stop
+        self.count += 1
+        self.bounds.append((ch.start, ch.stop))
+        for a in (ch.points, ch.residuals, ch.camera_masks, ch.analogs):
+            p.bound(self.step, a.nbytes)
+            self._digest.update(repr((a.shape, a.dtype.str)).encode())
+            self._digest.update(np.ascontiguousarray(a).view(np.uint8).data)
+        lim = p.limits or c3dlazy.Limits()
+        if self.count > 4 * (p.size + 1024) + getattr(lim, "max_frames_without_data", 0):
+            raise p.broken(self.step, f"{self.count} chunks from a {p.size}-byte input "
+                                      "(time not linear in the input size)")
+
+    @property
+    def digest(self) -> str:
+        return self._digest.hexdigest()
 
 
 def _chunks(f, p: _Pass) -> None:
     k = p.chunk_frames
+    log = _ChunkLog(p, "iter_chunks")
 
     def run():
-        n = 0
-        nchunks = 0
         for ch in f.iter_chunks(frames=k):
-            if ch.start != n:
-                raise p.broken("iter_chunks", f"chunk starts at {ch.start}, expected {n}")
-            n = ch.stop
-            nchunks += 1
-            for a in (ch.points, ch.residuals, ch.camera_masks, ch.analogs):
-                p.bound("iter_chunks", a.nbytes)
-            lim = p.limits or c3dlazy.Limits()
-            if nchunks > 4 * (p.size + 1024) + getattr(lim, "max_frames_without_data", 0):
-                raise p.broken("iter_chunks", f"{nchunks} chunks from a {p.size}-byte input "
-                                              "(time not linear in the input size)")
-        if n > f.frame_count:
-            raise p.broken("iter_chunks", f"{n} frames yielded, {f.frame_count} declared")
-        p.outcome.frames = n
-        return n
+            log.take(ch)
+        if log.n > f.frame_count:
+            raise p.broken("iter_chunks", f"{log.n} frames yielded, {f.frame_count} declared")
+        p.outcome.frames = log.n
+        return log.n
 
     p.step("iter_chunks", run)
     p.outcome.chunk_frames = k
+    p.outcome.chunks = log.bounds
+    p.outcome.digest = log.digest
 
 
 def _times(f, p: _Pass) -> None:
@@ -470,7 +570,7 @@ def _views(f, p: _Pass) -> None:
         p.step("events.contexts", lambda: list(f.events.contexts))
     if hasattr(cls, "point_types"):
         p.step("point_types", lambda: repr(f.point_types))
-        if p.source != "stream" and hasattr(cls, "markers"):
+        if not p.forward and hasattr(cls, "markers"):
             m = p.step("markers", lambda: f.markers)
             if m is not None:
                 _view_array("markers", m, p, True)
@@ -478,14 +578,14 @@ def _views(f, p: _Pass) -> None:
         plates = p.step("force_platforms", lambda: f.force_platforms) or ()
         for i, fp in enumerate(plates):
             repr(fp), fp.usable, fp.diagnostic, fp.channels, fp.corners, fp.origin
-            if p.source == "stream":
+            if p.forward:
                 p.step(f"plate {i} forces", lambda fp=fp: fp.forces[:1])
                 continue
             for name in ("forces", "moments", "center_of_pressure", "free_moment", "raw"):
                 _view_array(f"plate {i} {name}", getattr(fp, name), p, i < VIEW_PLATES)
     if hasattr(cls, "rotations"):
         rot = p.step("rotations", lambda: f.rotations)
-        if rot is not None and p.source != "stream":
+        if rot is not None and not p.forward:
             _view_array("rotations", rot, p, True)
             _view_array("rotations.valid", rot.valid, p, True)
 
@@ -507,8 +607,141 @@ def full_read(f, p: _Pass) -> None:
         _chunks(f, p)
     p.step("times", lambda: _times(f, p))
     p.step("accessors", lambda: _accessors(f, p))
+    p.memory("open and read")
     p.step("views", lambda: _views(f, p))
+    p.memory("derived views", VIEW_FACTOR)
     p.step("interpretation", lambda: _interpretation(f, p))
+
+
+# -- the PushReader ------------------------------------------------------------------------
+
+def pieces(data: bytes) -> list[int]:
+    """A split of ``data`` for the PushReader pass, fixed per input: one byte at a time
+    (inputs up to 64 KiB), short and long random pieces, or whole blocks."""
+    rng = random.Random(zlib.crc32(data))
+    kind = rng.randrange(4)
+    if kind == 0 and len(data) > 65536:
+        kind = 1
+    out: list[int] = []
+    left = len(data)
+    while left > 0:
+        n = (1, rng.randint(1, 600), rng.randint(1, 70000), 512)[kind]
+        out.append(min(n, left))
+        left -= out[-1]
+    return out
+
+
+def _layout_key(f) -> tuple:
+    lay = f.layout
+    return (lay.data_offset, lay.frame_bytes, lay.storage, lay.point_count,
+            lay.analog_channel_count, lay.analog_samples_per_frame, lay.scale,
+            lay.analog_signed, lay.processor)
+
+
+class _PushPass(_Pass):
+    """The input fed to a :class:`c3dlazy.PushReader` in :func:`pieces`, then closed; the
+    metadata read from the reader. Chunks and diagnostics are recorded before the
+    metadata reads (which may add diagnostics of their own)."""
+
+    def _run(self, path: str | None) -> Outcome:
+        t0 = time.perf_counter()
+        r = c3dlazy.PushReader(mode=self.mode, limits=self.limits,
+                               unsigned=_unsigned(self.size), chunk_frames=self.chunk_frames)
+        log = _ChunkLog(self, "feed")
+        err = self._feed_all(r, log)
+        if not r.ready:
+            self.outcome.open_error = err
+        else:
+            self.outcome.opened = True
+            if err is not None:
+                self.outcome.step_errors["feed"] = err
+            if log.n > r.frame_count:
+                raise self.broken("feed", f"{log.n} frames returned, {r.frame_count} declared")
+            o = self.outcome
+            o.frames, o.chunks, o.digest = log.n, log.bounds, log.digest
+            o.layout = _layout_key(r)
+            o.diagnostics = [(d.severity.value, d.code) for d in r.diagnostics]
+            for name, fn in (("header", _header), ("parameters", _parameters),
+                             ("labels", _labels), ("accessors", _accessors),
+                             ("interpretation", _interpretation)):
+                self.step(name, lambda fn=fn: fn(r, self))
+            self.memory("feed and read")
+            self.step("views", lambda: _views(r, self))
+            self.memory("derived views", VIEW_FACTOR)
+        self.outcome.seconds = time.perf_counter() - t0
+        return self.outcome
+
+    def _feed_all(self, r, log: _ChunkLog) -> str | None:
+        data = memoryview(self.data)
+        i = 0
+        try:
+            for n in pieces(self.data):
+                for ch in r.feed(data[i:i + n]):
+                    log.take(ch)
+                i += n
+            for ch in r.close():
+                log.take(ch)
+        except C3DError as exc:
+            if exc.code == "INTERNAL":
+                raise self.broken("feed", f"INTERNAL error (safety net hit): {exc}", exc) \
+                    from exc
+            return exc.code
+        except PromiseBroken:
+            raise
+        except BaseException as exc:
+            if isinstance(exc, (KeyboardInterrupt, SystemExit)):
+                raise
+            raise self.broken("feed", f"{type(exc).__name__} escaped: {exc}", exc) from exc
+        return None
+
+
+def _reference(data: bytes, source: str, mode: str, limits, k: int) -> Outcome:
+    """open() + iter_chunks only (no other reads), for comparison with the PushReader."""
+    p = _Pass(data, source, mode, limits, k, memory=False)
+    with np.errstate(all="raise"):
+        f = p.open(None)
+        if f is None:
+            return p.outcome
+        p.outcome.opened = True
+        log = _ChunkLog(p, "iter_chunks")
+        try:
+            for ch in f.iter_chunks(frames=k):
+                log.take(ch)
+        except C3DError as exc:
+            if exc.code == "INTERNAL":
+                raise p.broken("iter_chunks", f"INTERNAL error: {exc}", exc) from exc
+            p.outcome.step_errors["feed"] = exc.code
+        o = p.outcome
+        o.frames, o.chunks, o.digest = log.n, log.bounds, log.digest
+        o.layout = _layout_key(f)
+        o.diagnostics = [(d.severity.value, d.code) for d in f.diagnostics]
+        f.close()
+    return o
+
+
+def _compare_push(push: Outcome, ref: Outcome) -> None:
+    """The PushReader equals the stream backend exactly (one decode path), and the buffer
+    read where the buffer chose the same layout and read the same frames."""
+    def broken(what: str) -> PromiseBroken:
+        return PromiseBroken(f"PushReader differs from the {ref.source} read: {what}",
+                             source="push", mode=push.mode, step=f"equal to {ref.source}")
+    if ref.source == "stream":
+        got = (push.open_error, push.step_errors.get("feed"))
+        want = (ref.open_error, ref.step_errors.get("feed"))
+        if got != want:
+            raise broken(f"errors {got} vs {want}")
+        if push.chunks != ref.chunks or push.digest != ref.digest:
+            raise broken(f"chunks {push.chunks[:5]}.. vs {ref.chunks[:5]}.. (or their data)")
+        if push.diagnostics != ref.diagnostics:
+            raise broken(f"diagnostics {push.diagnostics[:12]} vs {ref.diagnostics[:12]}")
+        if push.layout != ref.layout:
+            raise broken(f"layout {push.layout} vs {ref.layout}")
+        return
+    if not (push.opened and ref.opened) or push.step_errors or ref.step_errors:
+        return
+    if push.layout == ref.layout and push.frames == ref.frames and push.chunks == ref.chunks \
+            and push.digest != ref.digest:
+        raise broken(f"the data of frames 0..{push.frames} (same layout {push.layout})")
 
 
 def _chunk_size(data: bytes) -> int:
@@ -518,8 +751,15 @@ def _chunk_size(data: bytes) -> int:
 
 def check(data: bytes, *, sources: Iterable[str] = ("bytes",), modes: Iterable[str] = MODES,
           limits: c3dlazy.Limits | None = None, chunk_frames: int | None = None,
-          tmpdir: str | None = None, time_budget: float | None = None) -> list[Outcome]:
-    """Run the full-read promise on ``data``; raise :class:`PromiseBroken` on any violation."""
+          tmpdir: str | None = None, time_budget: float | None = None,
+          memory: bool = False) -> list[Outcome]:
+    """Run the full-read promise on ``data``; raise :class:`PromiseBroken` on any violation.
+
+    ``sources``: any of :data:`SOURCES`; ``"push"`` also compares the PushReader with the
+    stream backend and the buffer read of the same bytes. ``memory=True`` checks the
+    allocation bound of promise 3 with tracemalloc (several times slower: the fuzz
+    targets, the regression replay and the memory property tests turn it on).
+    """
     data = bytes(data)
     sources = tuple(sources)
     modes = tuple(modes)
@@ -536,7 +776,12 @@ def check(data: bytes, *, sources: Iterable[str] = ("bytes",), modes: Iterable[s
         for source in sources:
             by_mode: dict[str, Outcome] = {}
             for mode in modes:
-                o = _Pass(data, source, mode, limits, k).run(path)
+                if source == "push":
+                    o = _PushPass(data, source, mode, limits, k, memory).run(None)
+                    for ref in ("stream", "bytes"):
+                        _compare_push(o, _reference(data, ref, mode, limits, k))
+                else:
+                    o = _Pass(data, source, mode, limits, k, memory).run(path)
                 by_mode[mode] = o
                 outcomes.append(o)
                 if time_budget is not None and o.seconds > time_budget:
@@ -678,4 +923,4 @@ def replay(path: str | os.PathLike, *, sources: Iterable[str] = SOURCES) -> list
         data = fh.read()
     if name.startswith("params-"):
         return check_params(data)
-    return check(data, sources=sources, time_budget=10.0)
+    return check(data, sources=sources, time_budget=10.0, memory=True)
