@@ -135,6 +135,35 @@ def _normalise(key: Any, shape: tuple[int, ...]) -> tuple[list, int | None, int 
     return items, pos0, pos1
 
 
+def _plain_selection(items: list, pos0: int, pos1: int) -> bool:
+    """A 1-D integer or boolean array on axis 1 with a slice on axis 0 and only slices
+    elsewhere: then selecting on axis 1 first, during decode, gives numpy's result."""
+    k1 = items[pos1]
+    if not isinstance(k1, np.ndarray) or k1.ndim != 1 or k1.dtype.kind not in "iub":
+        return False
+    return isinstance(items[pos0], slice) and all(
+        isinstance(k, slice) for i, k in enumerate(items) if i not in (pos0, pos1))
+
+
+def _axis1_indices(k1: np.ndarray, n1: int) -> np.ndarray:
+    """A 1-D axis-1 index (integers or a boolean mask) as non-negative int64 positions."""
+    if k1.dtype == bool:
+        if k1.shape != (n1,):
+            raise IndexError(f"boolean index did not match indexed array along axis 1; size of "
+                             f"axis is {n1} but size of corresponding boolean axis is "
+                             f"{k1.shape[0]}")
+        return np.flatnonzero(k1)
+    idx = k1.astype(np.int64)
+    if idx.size and (idx.min() < -n1 or idx.max() >= n1):
+        bad = int(idx[(idx < -n1) | (idx >= n1)][0])
+        raise IndexError(f"index {bad} is out of bounds for axis 1 with size {n1}")
+    return np.where(idx < 0, idx + n1, idx)
+
+
+#: frames decoded per step of a read into a caller's buffer (bounds the records in memory)
+OUT_CHUNK_BYTES = 16 * 1024 * 1024
+
+
 class LazyArray:
     """A read-only array whose rows are decoded from the file on demand.
 
@@ -144,7 +173,7 @@ class LazyArray:
     """
 
     def __init__(self, name: str, shape: tuple[int, ...], dtype: np.dtype,
-                 reader: FrameReader, decode: Callable[[np.ndarray, Any], np.ndarray],
+                 reader: FrameReader, decode: Callable[..., np.ndarray],
                  rows_per_frame: int, max_bytes: int, select_inner: bool = True) -> None:
         self.name = name
         self.shape = tuple(int(s) for s in shape)
@@ -238,7 +267,14 @@ class LazyArray:
             elif isinstance(k1, slice):
                 sel = k1
                 items[pos1] = slice(None)
-        inner_n = (len(range(*sel.indices(self.shape[1]))) if self.ndim > 1 else 1)
+            elif _plain_selection(items, pos0, pos1):
+                # f.points[:, [3, 7]]: decode only the points (channels) asked for
+                sel = _axis1_indices(k1, n1)
+                items[pos1] = slice(None)
+        if isinstance(sel, np.ndarray):
+            inner_n = int(sel.size)
+        else:
+            inner_n = (len(range(*sel.indices(self.shape[1]))) if self.ndim > 1 else 1)
         row_bytes = (self._row_bytes() // max(1, self.shape[1]) * inner_n
                      if self.ndim > 1 else self._row_bytes())
 
@@ -315,9 +351,53 @@ class LazyArray:
         out = self[:]
         return out if dtype is None else out.astype(dtype)
 
-    def read(self) -> np.ndarray:
-        """Everything, as a numpy array (``np.asarray(arr)``)."""
-        return self[:]
+    def read(self, rows: slice | None = None, *, out: np.ndarray | None = None) -> np.ndarray:
+        """Rows ``rows`` of the first axis (a slice with step 1; all when None) as an array.
+
+        ``f.points.read()`` is ``np.asarray(f.points)``. With ``out`` (a writeable,
+        C-contiguous array of this array's dtype and shape ``(count,) + shape[1:]``) the
+        rows are decoded straight into it, step by step, and ``out`` is returned:
+        re-reading into the same buffers allocates no result (so no first-touch page
+        faults), only block-sized scratch. The ``max_read_bytes`` cap guards memory the
+        reader would allocate, so it does not apply to ``out`` (the caller owns it).
+        """
+        start, stop = self._read_range(rows)
+        if out is None:
+            return self[start:stop]
+        want = (stop - start,) + self.shape[1:]
+        if (not isinstance(out, np.ndarray) or out.shape != want or out.dtype != self.dtype
+                or not out.flags.c_contiguous or not out.flags.writeable):
+            raise ValueError(f"out must be a writeable C-contiguous {self.dtype} array of "
+                             f"shape {want}, not {getattr(out, 'dtype', type(out).__name__)} "
+                             f"{getattr(out, 'shape', '')}")
+        r = self._rows
+        step = max(1, OUT_CHUNK_BYTES // max(1, self._reader.layout.frame_bytes)) * r
+        pos = start
+        while pos < stop:
+            # whole frames go straight into out; a partial first/last frame via a copy
+            if pos % r:
+                end = min(stop, pos - pos % r + r)
+            else:
+                end = min(stop, pos + step)
+                if end % r and end - end % r > pos:
+                    end -= end % r
+            dst = out[pos - start:end - start]
+            if pos % r == 0 and end % r == 0:
+                self._decode(self._reader.records(pos // r, end // r), slice(None), dst)
+            else:
+                np.copyto(dst, self._rows_range(pos, end, slice(None)))
+            pos = end
+        return out
+
+    def _read_range(self, rows: slice | None) -> tuple[int, int]:
+        if rows is None:
+            return 0, self.shape[0]
+        if not isinstance(rows, slice):
+            raise TypeError(f"rows must be a slice or None, not {type(rows).__name__}")
+        start, stop, step = rows.indices(self.shape[0])
+        if step != 1:
+            raise ValueError("read(rows=...) takes a slice with step 1")
+        return start, max(start, stop)
 
     def __iter__(self):
         for i in range(self.shape[0]):

@@ -34,6 +34,65 @@ class AnalogCalibration:
     unsigned: np.ndarray | None = None   # per channel: integer samples read as uint16
 
 
+def _as_words(a: np.ndarray) -> np.ndarray:
+    """The same bytes as native unsigned words (copies between them are bit-exact)."""
+    return a.view(f"u{a.dtype.itemsize}")
+
+
+def _compact_by_columns(src: np.ndarray, dst: np.ndarray) -> None:
+    s, d = _as_words(src), _as_words(dst)
+    for k in range(3):
+        d[..., k] = s[..., k]
+
+
+def _compact_overlapping(src: np.ndarray, dst: np.ndarray) -> None:
+    """Copy words 0..2 of every 4-word point record of ``src`` (n, P, 4) into ``dst`` (n, P, 3).
+
+    One strided copy of whole 4-word records, each written 3 words after the previous
+    one: the fourth word of record i lands on the first word of record i+1, which the
+    forward copy overwrites next. The last record of the block goes by its 3 words, so
+    nothing is written outside ``dst``. Bit-exact (a byte copy), any byte order.
+    """
+    n, p = src.shape[:2]
+    w = src.dtype.itemsize
+    rec = np.dtype(f"V{4 * w}")
+    whole = src.view(rec)[..., 0]                  # (n, P) records, 4w bytes each
+    buf = dst.reshape(-1).view(np.uint8)
+    if n > 1:
+        np.copyto(np.ndarray((n - 1, p), rec, buf, 0, (3 * w * p, 3 * w)), whole[:-1])
+    if p > 1:
+        np.copyto(np.ndarray((p - 1,), rec, buf, 3 * w * p * (n - 1), (3 * w,)), whole[-1, :-1])
+    _as_words(dst)[-1, -1] = _as_words(src)[-1, -1, :3]
+
+
+def _overlapping_copy_works() -> bool:
+    """numpy copies a strided array front to back (checked once, here, on both word sizes)."""
+    for dtype, out in (("<f4", "<f4"), (">f4", "=f4"), (">i2", ">i2")):
+        src = np.arange(5 * 7 * 4 + 1, dtype=dtype)[1:].reshape(5, 7, 4)   # unaligned too
+        for sub in (src, src[:, 1:6], src[:1], src[:, :1]):
+            got = np.zeros(sub.shape[:2] + (3,), out)
+            _compact_overlapping(sub, got)
+            if got.tobytes() != np.ascontiguousarray(sub[..., :3]).tobytes():
+                return False
+    return True
+
+
+#: copies the X, Y, Z words of (n, P, 4) point records into a contiguous (n, P, 3) array:
+#: the fast overlapping record copy when this numpy does it as assumed, else column by column
+compact_xyz = _compact_overlapping if _overlapping_copy_works() else _compact_by_columns
+
+#: three NaN coordinates as one 12-byte item, scattered by point index
+_NAN_XYZ = np.full(3, np.nan, np.float32).view("V12")[0]
+
+
+def _check_out(out: np.ndarray | None, shape: tuple[int, ...], dtype: type) -> np.ndarray | None:
+    if out is not None and (out.shape != shape or out.dtype != np.dtype(dtype)
+                            or not out.flags.c_contiguous or not out.flags.writeable):
+        raise ValueError(f"out must be a writeable C-contiguous {np.dtype(dtype)} array of "
+                         f"shape {shape}, not {out.dtype} {out.shape}")
+    return out
+
+
 class PointDecoder:
     """Decodes the point block of frame records for one file (holds the report-once state)."""
 
@@ -52,51 +111,68 @@ class PointDecoder:
     #: frames per decode block: sized so one block's temporaries stay in the CPU cache
     BLOCK_BYTES = 1 << 19
 
-    def decode(self, raw_points: np.ndarray, want: tuple[bool, bool, bool] = (True, True, True)
+    def decode(self, raw_points: np.ndarray, want: tuple[bool, bool, bool] = (True, True, True),
+               out: tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None] | None = None
                ) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
         """``raw_points`` (n, P, 4) as stored -> (xyz (n,P,3), residual (n,P), cameras (n,P)).
 
-        Outputs are allocated once and filled block by block; within a block the common
-        case (a valid fourth word, finite coordinates) costs one compacting copy of the
-        coordinates and one comparison of the fourth words; the rare cases (invalid,
-        non-standard words, non-finite coordinates) are handled by index.
+        Outputs are allocated once (or are the caller's ``out`` arrays: C-contiguous,
+        of the output's shape and dtype) and filled block by block, each block in one
+        cache-sized pass: the X, Y, Z words are compacted by one record copy straight
+        into the output, then converted in place; the common case (a valid fourth
+        word, finite coordinates) costs one comparison of the fourth words and one
+        finiteness test; the rare cases (invalid, non-standard words, non-finite
+        coordinates) are handled by index.
         """
         want_xyz, want_res, want_cam = want
         n, p = raw_points.shape[:2]
+        o_xyz, o_res, o_cam = out if out is not None else (None, None, None)
         step = max(1, self.BLOCK_BYTES // max(1, 16 * p))
         # validity needs the coordinates even when only residuals or cameras are asked
         # for: then they go to a block-sized scratch buffer, not a full-size output
-        xyz = np.empty((n, p, 3), np.float32) if want_xyz else None
+        xyz = None
+        if want_xyz:
+            xyz = _check_out(o_xyz, (n, p, 3), np.float32)
+            if xyz is None:
+                xyz = np.empty((n, p, 3), np.float32)
         scratch = None if want_xyz else np.empty((min(n, step), p, 3), np.float32)
-        res = np.empty((n, p), np.float32) if want_res else None
-        cam = np.empty((n, p), np.uint8) if want_cam else None
+        res = cam = None
+        if want_res:
+            res = _check_out(o_res, (n, p), np.float32)
+            res = np.empty((n, p), np.float32) if res is None else res
+        if want_cam:
+            cam = _check_out(o_cam, (n, p), np.uint8)
+            cam = np.empty((n, p), np.uint8) if cam is None else cam
+        words = (np.empty((min(n, step), p, 3), raw_points.dtype)
+                 if self.layout.storage == "int" and n and p else None)
         for lo in range(0, n, step):
             hi = min(n, lo + step)
             self._decode_block(raw_points[lo:hi],
                                xyz[lo:hi] if xyz is not None else scratch[:hi - lo],
                                None if res is None else res[lo:hi],
-                               None if cam is None else cam[lo:hi])
+                               None if cam is None else cam[lo:hi],
+                               None if words is None else words[:hi - lo])
         return xyz, res, cam
 
     def _decode_block(self, raw: np.ndarray, xyz: np.ndarray, res: np.ndarray | None,
-                      cam: np.ndarray | None) -> None:
+                      cam: np.ndarray | None, words: np.ndarray | None) -> None:
+        if raw.size == 0:
+            return
         lay = self.layout
-        w = raw.dtype.itemsize
-        if lay.storage == "int":
-            # compact X, Y, Z (6 of every 8 bytes) in one copy, then convert and scale
-            tmp = np.empty(xyz.shape, raw.dtype)
-            np.copyto(tmp.view(f"V{3 * w}"), raw[..., :3].view(f"V{3 * w}"))
-            np.multiply(tmp, np.float32(lay.scale), out=xyz, casting="unsafe")
+        if lay.storage == "int" and words is not None:
+            # integers: compact X, Y, Z into block scratch, convert, then scale in place
+            compact_xyz(raw, words)
+            np.copyto(xyz, words, casting="unsafe")
+            xyz *= np.float32(lay.scale)
             w4 = raw[..., 3]
             missing = np.flatnonzero(w4 < 0)
             unknown = None
             word = w4.astype(np.int32) if (res is not None or cam is not None) else None
         else:
             if lay.processor == "dec":
-                tmp = np.empty(xyz.shape, np.uint32)
-                np.copyto(tmp.view("V12"), raw[..., :3].view("V12"))
-                vals, reserved = vax_to_ieee(tmp)
-                xyz[...] = vals
+                bits32 = xyz.view(np.uint32)
+                compact_xyz(raw, bits32)
+                _vals, reserved = vax_to_ieee(bits32, out=bits32)
                 w4f, r4 = vax_to_ieee(raw[..., 3])
                 if reserved or r4:
                     self._once("DEC_RESERVED_OPERAND",
@@ -105,7 +181,7 @@ class PointDecoder:
                 bits = w4f.view(np.uint32)
             else:
                 # Intel/MIPS: the coordinates are copied exactly once, here.
-                np.copyto(xyz.view("V12"), raw[..., :3].view("V12"))
+                compact_xyz(raw, xyz)
                 if lay.processor == "mips":
                     xyz.byteswap(inplace=True)
                 w4f = raw[..., 3]
@@ -114,7 +190,7 @@ class PointDecoder:
             # 0 <= W4 < 32767.0 is the common, standard case: everything else goes by index
             special = np.flatnonzero(bits >= np.uint32(0x46FFFE00))
             missing, unknown = self._classify_specials(w4f, special, xyz)
-            if not np.isfinite(np.add.reduce(xyz, axis=None)):
+            if not np.isfinite(xyz.reshape(-1)).all():
                 bad = np.flatnonzero(~np.isfinite(xyz).all(axis=-1))
                 if bad.size:
                     newly = np.setdiff1d(bad, missing, assume_unique=False)
@@ -129,7 +205,7 @@ class PointDecoder:
                 with np.errstate(invalid="ignore", over="ignore"):
                     word = w4f.astype(np.int32)   # truncates; specials fixed by index below
         if missing.size:
-            xyz.reshape(-1, 3)[missing] = np.nan
+            xyz.view("V12").reshape(-1)[missing] = _NAN_XYZ
         if res is not None:
             np.multiply(word & 0xFF, np.float32(self.scale), out=res, casting="unsafe")
             res.reshape(-1)[missing] = np.nan
@@ -177,11 +253,18 @@ class PointDecoder:
 
 
 def decode_points(decoder: PointDecoder, records: np.ndarray, point_sel=slice(None),
-                  want=(True, True, True)):
-    raw = records["points"][:, point_sel]
+                  want=(True, True, True), out=None):
+    """Points of ``records``; ``point_sel`` (an int, a slice or an int array of point
+    indices) is applied to the stored records first, so only the selected points are
+    decoded; ``out`` as in :meth:`PointDecoder.decode`."""
+    raw = records["points"]
+    if isinstance(point_sel, np.ndarray):
+        raw = raw[:, point_sel.reshape(-1)]       # gathers just those points' records
+    else:
+        raw = raw[:, point_sel]
     if raw.ndim == 2:      # a single point selected by an int
         raw = raw[:, None, :]
-    return decoder.decode(raw, want)
+    return decoder.decode(raw, want, out)
 
 
 def decode_raw_analogs(layout: FrameLayout, records: np.ndarray, sink: Diagnostics | None = None
@@ -202,33 +285,61 @@ def decode_raw_analogs(layout: FrameLayout, records: np.ndarray, sink: Diagnosti
     return flat.astype(np.float32)
 
 
+#: bytes of float32 analog output decoded per block (conversion, offset and factor in cache)
+ANALOG_BLOCK_BYTES = 1 << 18
+
+
 def decode_analogs(layout: FrameLayout, records: np.ndarray, cal: AnalogCalibration,
-                   channel_sel=slice(None), sink: Diagnostics | None = None) -> np.ndarray:
+                   channel_sel=slice(None), sink: Diagnostics | None = None,
+                   out: np.ndarray | None = None) -> np.ndarray:
     """Calibrated analogs ``(raw - OFFSET) * SCALE * GEN_SCALE`` as float32, (n*S, A').
 
     The subtraction and scaling run in float32 on values converted from int16 /
-    uint16 (exact below 2**24), never in 16-bit arithmetic.
+    uint16 (exact below 2**24), never in 16-bit arithmetic. Works in cache-sized
+    blocks of whole sample rows: convert into the output, subtract the offsets and
+    multiply by the factors (both tiled once to a block's length, so each step is one
+    contiguous pass). ``out``: a C-contiguous float32 array of the result's shape.
     """
     raw = records["analog"]
     n = raw.shape[0]
     S, A = layout.analog_samples_per_frame, layout.analog_channel_count
     flat = raw.reshape(n * S, A)
+    if isinstance(channel_sel, np.ndarray):
+        channel_sel = channel_sel.reshape(-1)
     if layout.processor == "dec" and layout.storage == "float":
-        out = decode_raw_analogs(layout, records, sink)[:, channel_sel]
+        src = decode_raw_analogs(layout, records, sink)[:, channel_sel]
     else:
-        out = flat[:, channel_sel].astype(np.float32)
-    off = np.atleast_1d(cal.offset[channel_sel])
-    fac = np.atleast_1d(cal.factor[channel_sel])
-    if out.ndim == 1:
-        out = out[:, None]
+        src = flat[:, channel_sel]
+    if src.ndim == 1:
+        src = src[:, None]
+    rows, cols = src.shape
+    res = _check_out(out, (rows, cols), np.float32)
+    if res is None:
+        res = np.empty((rows, cols), np.float32)
+    off = np.atleast_1d(cal.offset[channel_sel]).astype(np.float32)
+    fac = np.atleast_1d(cal.factor[channel_sel]).astype(np.float32)
+    fix_cols = None
     if cal.unsigned is not None and layout.storage == "int" and layout.analog_signed:
-        cols = np.nonzero(np.atleast_1d(cal.unsigned[channel_sel]))[0]
-        if cols.size:
-            sub = out[:, cols]
-            sub[sub < 0] += np.float32(65536.0)
-            out[:, cols] = sub
-    if np.any(off != 0):
-        out -= off.astype(np.float32)
-    if np.any(fac != 1):
-        out *= fac.astype(np.float32)
-    return out
+        fix_cols = np.nonzero(np.atleast_1d(cal.unsigned[channel_sel]))[0]
+        fix_cols = fix_cols if fix_cols.size else None
+    sub, mul = bool(np.any(off != 0)), bool(np.any(fac != 1))
+    step = max(1, ANALOG_BLOCK_BYTES // max(1, 4 * cols))
+    if rows and cols:
+        reps = min(rows, step)
+        off_t = np.tile(off, reps) if sub else None
+        fac_t = np.tile(fac, reps) if mul else None
+        for lo in range(0, rows, step):
+            hi = min(rows, lo + step)
+            blk = res[lo:hi]
+            np.copyto(blk, src[lo:hi], casting="unsafe")
+            if fix_cols is not None:
+                part = blk[:, fix_cols]
+                part[part < 0] += np.float32(65536.0)
+                blk[:, fix_cols] = part
+            line = blk.reshape(-1)
+            m = line.size
+            if off_t is not None:
+                np.subtract(line, off_t[:m], out=line)
+            if fac_t is not None:
+                np.multiply(line, fac_t[:m], out=line)
+    return res

@@ -298,36 +298,44 @@ class C3DFile:
         dec = self._points
         empty_pts = P == 0
 
-        def pts(recs, sel, which):
+        def pts(recs, sel, which, out=None):
             if empty_pts:
                 shape = {0: (len(recs), 0, 3), 1: (len(recs), 0), 2: (len(recs), 0)}[which]
-                return np.zeros(shape, dtype=np.uint8 if which == 2 else np.float32)
+                got = np.zeros(shape, dtype=np.uint8 if which == 2 else np.float32)
+                return got if out is None else out
             want = tuple(i == which for i in range(3))
-            return decode_points(dec, recs, sel, want)[which]
+            outs = tuple(out if i == which else None for i in range(3))
+            return decode_points(dec, recs, sel, want, outs)[which]
 
-        def ana(recs, sel):
+        def ana(recs, sel, out=None):
             if not lay.analog_per_frame:
-                return np.zeros((len(recs) * S, 0), dtype=np.float32)[:, sel]
-            return decode_analogs(lay, recs, self.calibration, sel, self._sink)
+                got = np.zeros((len(recs) * S, 0), dtype=np.float32)[:, sel]
+                return got if out is None else out
+            return decode_analogs(lay, recs, self.calibration, sel, self._sink, out)
 
-        def raw_ana(recs, sel):
+        def raw_ana(recs, sel, out=None):
             if not lay.analog_per_frame:
-                return np.zeros((len(recs) * S, 0), dtype=self._raw_analog_dtype())[:, sel]
-            return decode_raw_analogs(lay, recs, self._sink)[:, sel]
+                got = np.zeros((len(recs) * S, 0), dtype=self._raw_analog_dtype())[:, sel]
+            else:
+                got = decode_raw_analogs(lay, recs, self._sink)[:, sel]
+            if out is None:
+                return got
+            np.copyto(out, got)
+            return out
 
         specs = {
-            "points": ((F, P, 3), np.float32, lambda r, s: pts(r, s, 0), 1),
-            "residuals": ((F, P), np.float32, lambda r, s: pts(r, s, 1), 1),
-            "camera_masks": ((F, P), np.uint8, lambda r, s: pts(r, s, 2), 1),
+            "points": ((F, P, 3), np.float32, lambda r, s, o=None: pts(r, s, 0, o), 1),
+            "residuals": ((F, P), np.float32, lambda r, s, o=None: pts(r, s, 1, o), 1),
+            "camera_masks": ((F, P), np.uint8, lambda r, s, o=None: pts(r, s, 2, o), 1),
             "analogs": ((F * S, A), np.float32, ana, S),
             "raw_analogs": ((F * S, A), self._raw_analog_dtype(), raw_ana, S),
         }
         shape, dtype, fn, rows = specs[name]
 
-        def guarded(recs, sel):
+        def guarded(recs, sel, out=None):
             self._check_open()
             with guard(f"decoding {name}"):
-                return fn(recs, sel)
+                return fn(recs, sel) if out is None else fn(recs, sel, out)
 
         arr = LazyArray(name, shape, dtype, self._reader, guarded, rows, budget)
         self._cache[name] = arr

@@ -41,12 +41,15 @@ def _rotate16(x: np.ndarray) -> np.ndarray:
     return (x << np.uint32(16)) | (x >> np.uint32(16))
 
 
-def vax_to_ieee(raw: np.ndarray | bytes | memoryview) -> tuple[np.ndarray, int]:
+def vax_to_ieee(raw: np.ndarray | bytes | memoryview, out: np.ndarray | None = None
+                ) -> tuple[np.ndarray, int]:
     """Convert VAX F reals to IEEE float32, vectorised and exact.
 
     ``raw`` is any buffer of 4-byte VAX values (or a ``<u4`` array of their
     little-endian patterns, any shape). Returns ``(values, n_reserved)``:
     reserved operands become NaN and are counted so the caller can report them.
+    ``out`` (optional) is a C-contiguous 4-byte array of ``raw``'s size that
+    receives the float32 values; it may be ``raw`` itself (converted in place).
 
     Works in cache-sized blocks with in-place integer operations: swap the two
     16-bit words, subtract 2 from the exponent, zero every exponent < 3; then the
@@ -59,26 +62,31 @@ def vax_to_ieee(raw: np.ndarray | bytes | memoryview) -> tuple[np.ndarray, int]:
         x = np.frombuffer(raw, dtype="<u4")
     shape = x.shape
     xf = x.reshape(-1)
-    out = np.empty(xf.shape, np.uint32)
+    if out is None:
+        of = np.empty(xf.shape, np.uint32)
+    else:
+        if out.size != xf.size or out.dtype.itemsize != 4 or not out.flags.c_contiguous:
+            raise ValueError("out must be a C-contiguous 4-byte array of the input's size")
+        of = out.reshape(-1).view(np.uint32)
     n_reserved = 0
     block = 1 << 16
     tmp = np.empty(min(block, xf.size), np.uint32)
     for lo in range(0, xf.size, block):
         src = xf[lo:lo + block]
-        o = out[lo:lo + block]
+        o = of[lo:lo + block]
         t = tmp[:src.size]
+        np.right_shift(src, 16, out=t)             # before o is written: o may be src
         np.left_shift(src, 16, out=o)
-        np.right_shift(src, 16, out=t)
         o |= t                                     # u = w0 << 16 | w1
         np.bitwise_and(o, 0x7F800000, out=t)       # exponent field
         normal = t >= 0x01800000                   # e >= 3
         rare = ~normal
         rare &= o > 0x007FFFFF                     # e in 1..2, or the sign set with e = 0
+        idx = np.flatnonzero(rare) if rare.any() else None
+        u = o[idx] if idx is not None else None    # the rare patterns, before they change
         o -= np.uint32(0x01000000)                 # IEEE exponent = e - 2
         o *= normal                                # e < 3 -> +0.0 (zero, dirty zero)
-        if rare.any():
-            idx = np.flatnonzero(rare)
-            u = _rotate16(src[idx].astype(np.uint32))
+        if idx is not None and u is not None:
             e = ((u >> np.uint32(23)) & np.uint32(0xFF)).astype(np.float64)
             sign = (u >> np.uint32(31)).astype(bool)
             frac = (u & np.uint32(0x7FFFFF)).astype(np.float64)
@@ -88,7 +96,8 @@ def vax_to_ieee(raw: np.ndarray | bytes | memoryview) -> tuple[np.ndarray, int]:
             n_reserved += int(reserved.sum())
             vals[reserved] = np.nan
             o[idx] = vals.astype(np.float32).view(np.uint32)
-    return out.view("<f4").reshape(shape), n_reserved
+    values = of.view("<f4").reshape(shape)
+    return (values if out is None else out), n_reserved
 
 
 def ieee_to_vax(values: np.ndarray) -> np.ndarray:
