@@ -297,7 +297,8 @@ class LazyArray:
             elif step == -1:
                 block = self._rows_range(stop + 1, start + 1, sel)[::-1]
             else:
-                lo, hi = min(start, start + (count - 1) * step), max(start, start + (count - 1) * step)
+                last = start + (count - 1) * step
+                lo, hi = min(start, last), max(start, last)
                 if hi - lo + 1 <= 4 * count:   # dense enough: one run, then step in memory
                     run = self._rows_range(lo, hi + 1, sel)
                     block = run[::step] if step > 0 else run[::-1][::-step]
@@ -364,7 +365,7 @@ class LazyArray:
         start, stop = self._read_range(rows)
         if out is None:
             return self[start:stop]
-        want = (stop - start,) + self.shape[1:]
+        want = (stop - start, *self.shape[1:])
         if (not isinstance(out, np.ndarray) or out.shape != want or out.dtype != self.dtype
                 or not out.flags.c_contiguous or not out.flags.writeable):
             raise ValueError(f"out must be a writeable C-contiguous {self.dtype} array of "

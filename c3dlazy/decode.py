@@ -70,7 +70,7 @@ def _overlapping_copy_works() -> bool:
     for dtype, out in (("<f4", "<f4"), (">f4", "=f4"), (">i2", ">i2")):
         src = np.arange(5 * 7 * 4 + 1, dtype=dtype)[1:].reshape(5, 7, 4)   # unaligned too
         for sub in (src, src[:, 1:6], src[:1], src[:, :1]):
-            got = np.zeros(sub.shape[:2] + (3,), out)
+            got = np.zeros((*sub.shape[:2], 3), out)
             _compact_overlapping(sub, got)
             if got.tobytes() != np.ascontiguousarray(sub[..., :3]).tobytes():
                 return False
@@ -147,8 +147,8 @@ class PointDecoder:
                  if self.layout.storage == "int" and n and p else None)
         for lo in range(0, n, step):
             hi = min(n, lo + step)
-            self._decode_block(raw_points[lo:hi],
-                               xyz[lo:hi] if xyz is not None else scratch[:hi - lo],
+            coords = xyz[lo:hi] if xyz is not None else scratch[:hi - lo]  # type: ignore[index]
+            self._decode_block(raw_points[lo:hi], coords,
                                None if res is None else res[lo:hi],
                                None if cam is None else cam[lo:hi],
                                None if words is None else words[:hi - lo])
@@ -207,11 +207,13 @@ class PointDecoder:
         if missing.size:
             xyz.view("V12").reshape(-1)[missing] = _NAN_XYZ
         if res is not None:
+            assert word is not None
             np.multiply(word & 0xFF, np.float32(self.scale), out=res, casting="unsafe")
             res.reshape(-1)[missing] = np.nan
             if unknown is not None and unknown.size:
                 res.reshape(-1)[unknown] = np.nan
         if cam is not None:
+            assert word is not None
             np.bitwise_and(word >> 8, 0x7F, out=cam, casting="unsafe")
             cam.reshape(-1)[missing] = 0
             if unknown is not None and unknown.size:
