@@ -1,46 +1,61 @@
-"""Read speed of c3dlazy as ratios against a plain-numpy baseline measured in the same run.
+"""c3dlazy next to a plain-numpy baseline (and ezc3d, py-c3d, sqzc3d) on one file, as ratios.
 
-The baseline is what a reader cannot beat without skipping work: ``np.memmap`` over the
-data section of the same file plus one ``astype(np.float32)`` of every stored value
-(points, fourth words and analog samples alike; for DEC reals the baseline uses the
-bit patterns as IEEE, i.e. skips the VAX conversion). A ratio of 1.0 means c3dlazy
-decodes (scale, NaN masking, residual/camera words, analog calibration) as fast as numpy
-copies the raw values; below 1.0 is faster.
+The baseline is the plain numpy reader of issue 14: ``np.memmap`` of the data section with
+a structured frame dtype, one conversion of the point and analog words to float32, the
+point scale (integer files), NaN for invalid points (fourth word < 0) and the analog
+offset and factor. It decodes no residuals or camera masks and, for DEC reals, reads the
+bit patterns as IEEE (it skips the VAX conversion). Ratios are wall time over that
+baseline measured in the same run on the same file (lower is better); every figure is the
+best of ``--repeat`` runs, c3dlazy and baseline interleaved so that load drift cancels.
+Peers (and c3dlazy itself for the peak-RSS columns) run in a fresh process each.
 
-    python benchmarks/compare.py                 # ~400 MB per file, all processors
-    python benchmarks/compare.py --mb 100 --repeat 5 --kinds intel-float,intel-int
+    python benchmarks/compare.py                          # issue 14 files, every processor
+    python benchmarks/compare.py --kinds intel-float --repeat 9 --peers none
+    python benchmarks/compare.py --kinds intel-float --frames 670000 --peers sqzc3d  # 2 GB
 
-Machines here are shared and noisy: the best of ``--repeat`` runs is reported, and only
-ratios are meaningful.
+Machines here are shared: absolute times mean little, only the ratios of one run.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import resource
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-import c3dlazy
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))   # this checkout's c3dlazy, also when run as a script
+
+import c3dlazy  # noqa: E402
 
 KINDS = ("intel-float", "intel-int", "mips-float", "dec-float", "dec-int")
+PEERS = ("ezc3d", "c3d", "sqzc3d")
+WINDOW = 1000
 
 
-def make_file(path: Path, kind: str, mb: int, points: int = 50, channels: int = 16,
-              samples: int = 10) -> None:
+# ----------------------------------------------------------------------------- test files
+def make_file(path: Path, kind: str, mb: float | None = None, *, frames: int | None = None,
+              points: int = 160, channels: int = 16, samples: int = 10) -> None:
+    """A capture of ``frames`` frames (or about ``mb`` MB), written in bounded memory."""
     proc, storage = kind.split("-")
     word = 4 if storage == "float" else 2
     fb = (4 * points + channels * samples) * word
-    frames = max(1, mb * 1024 * 1024 // fb)
+    if frames is None:
+        frames = max(1, int((mb or 1) * 1024 * 1024) // fb)
     rng = np.random.default_rng(0)
-    chunk = 20_000
+    chunk = max(1, min(frames, (8 << 20) // fb))
     with c3dlazy.Writer(path, n_points=points, n_analog=channels,
                         analog_samples_per_frame=samples, point_rate=100.0, storage=storage,
                         scale=0.1 if storage == "int" else -1.0, processor=proc,
-                        raw_analogs=True) as w:           # ADC-like codes, as stored
+                        analog_scale=0.5 if storage == "int" else None,
+                        analog_offset=0 if storage == "int" else None) as w:
         for lo in range(0, frames, chunk):
             n = min(chunk, frames - lo)
             pts = rng.uniform(-2000, 2000, (n, points, 3)).astype(np.float32)
@@ -49,73 +64,250 @@ def make_file(path: Path, kind: str, mb: int, points: int = 50, channels: int = 
             w.write_frames(pts, analogs=ana)
 
 
-def best(fn, repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
-
-
-def baseline(path: Path, f: c3dlazy.C3DFile) -> np.ndarray:
+# ----------------------------------------------------------------------------- the baseline
+def baseline(path: Path, f: c3dlazy.C3DFile, lo: int = 0, n: int | None = None
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Frames ``[lo, lo + n)`` the plain numpy way: (points (n,P,3), analogs (n*S, A))."""
     lay = f.layout
     fmt = lay.number_format
+    cal = f.calibration
+    n = lay.frame_count - lo if n is None else n
     word = fmt.int16 if lay.storage == "int" else (np.dtype("<f4") if fmt.vax else fmt.float32)
-    mm = np.memmap(path, dtype=word, mode="r", offset=lay.data_offset,
-                   shape=(lay.frame_count, lay.values_per_frame))
-    return mm.astype(np.float32)
+    P, S, A = lay.point_count, lay.analog_samples_per_frame, lay.analog_channel_count
+    rec = np.memmap(path, dtype=np.dtype([("p", word, (P, 4)), ("a", word, (S, A))]),
+                    mode="r", offset=lay.frame_offset(lo), shape=(n,))
+    p = rec["p"].astype(np.float32)
+    xyz = p[..., :3]
+    if lay.storage == "int":
+        xyz = xyz * np.float32(lay.scale)
+    xyz[p[..., 3] < 0] = np.nan
+    a = rec["a"].reshape(n * S, A).astype(np.float32)
+    a -= cal.offset.astype(np.float32)
+    a *= cal.factor.astype(np.float32)
+    return xyz, a
 
 
-def run(kind: str, path: Path, repeat: int) -> dict[str, float]:
+def baseline_open(path: Path) -> int:
+    """The plain header parse: block 1, the parameter section, one walk of its records."""
+    with open(path, "rb") as fh:
+        head = fh.read(512)
+        fh.seek((head[0] - 1) * 512)
+        start = fh.read(4)
+        big = start[3] == 86
+        sec = fh.read(start[2] * 512 - 4)
+    names = {}
+    i = 0
+    while i + 4 <= len(sec):
+        nlen = abs(int.from_bytes(sec[i:i + 1], "little", signed=True))
+        gid = int.from_bytes(sec[i + 1:i + 2], "little", signed=True)
+        j = i + 2 + nlen
+        step = int.from_bytes(sec[j:j + 2], "big" if big else "little")
+        names[(gid, sec[i + 2:j])] = j + 2
+        if nlen == 0 or step == 0:
+            break
+        i = j + step
+    return len(names)
+
+
+def best(fns, repeat: int) -> list[float]:
+    """Best time of each function, the functions run interleaved ``repeat`` times."""
+    times: list[list[float]] = [[] for _ in fns]
+    for _ in range(repeat):
+        for i, fn in enumerate(fns):
+            t = time.perf_counter()
+            fn()
+            times[i].append(time.perf_counter() - t)
+    return [min(t) for t in times]
+
+
+# ----------------------------------------------------------------------------- c3dlazy tasks
+def run_local(path: Path, repeat: int) -> dict[str, float]:
+    """Every task of issue 14 for c3dlazy, against the baseline, in this process."""
+    r: dict[str, float] = {}
     with c3dlazy.open(path) as f:
-        t_base = best(lambda: baseline(path, f), repeat)
-        t_points = best(lambda: np.asarray(f.points), repeat)
-        t_analogs = best(lambda: np.asarray(f.analogs), repeat)
-        t_all = best(lambda: (np.asarray(f.points), np.asarray(f.residuals),
-                              np.asarray(f.analogs)), repeat)
-        t_chunks = best(lambda: [None for _ in f.iter_chunks(frames=8192)], repeat)
-        mid = f.frame_count // 2
-        t_slice = best(lambda: f.points[mid:mid + 1000], repeat)
-        t_slice_base = best(lambda: baseline_slice(path, f, mid, 1000), repeat)
-    t_open = best(lambda: c3dlazy.open(path).close(), repeat)
-    return {"baseline_s": t_base, "points": t_points / t_base, "analogs": t_analogs / t_base,
-            "points+residuals+analogs": t_all / t_base, "iter_chunks": t_chunks / t_base,
-            "slice_1000": t_slice / t_slice_base, "open_ms": t_open * 1e3}
+        F, S = f.frame_count, f.analog_samples_per_frame
+        file_bytes = F * f.layout.frame_bytes
+        r["file_mb"] = (file_bytes + f.layout.data_offset) / 1e6
+        base, read_all, pts, ana = best([
+            lambda: baseline(path, f),
+            lambda: (np.asarray(f.points), np.asarray(f.analogs)),
+            lambda: np.asarray(f.points), lambda: np.asarray(f.analogs)], repeat)
+        r["baseline_s"] = base
+        r["read_all"] = read_all / base
+        out_p = np.empty(f.points.shape, np.float32)
+        out_a = np.empty(f.analogs.shape, np.float32)
+        (into,) = best([lambda: (f.points.read(out=out_p), f.analogs.read(out=out_a))], repeat)
+        r["into_ratio"] = into / base
+        r["into_gbs"] = file_bytes / into / 1e9
+        del out_p, out_a
+        n = min(WINDOW, F)
+        ratios = []
+        for lo in (0, (F - n) // 2, F - n):
+            b, c = best([lambda lo=lo: baseline(path, f, lo, n),
+                         lambda lo=lo: (f.points[lo:lo + n], f.analogs[lo * S:(lo + n) * S])],
+                        repeat)
+            ratios.append(c / b)
+        r["win_start"], r["win_mid"], r["win_end"] = ratios
+        b, c = best([lambda: baseline(path, f), lambda: [None for _ in f.iter_chunks()]],
+                    repeat)
+        r["stream"] = c / b
+        sp, sa = best([lambda: f.points[:, [3, 7]], lambda: f.analogs[:, 0]], repeat)
+        r["sel_pts_vs_whole"] = sp / pts
+        r["sel_ana_vs_whole"] = sa / ana
+        r["sel_pts_share"] = 2 / max(1, f.point_count)
+        r["sel_ana_share"] = 1 / max(1, f.analog_channel_count)
+    bo, co = best([lambda: baseline_open(path), lambda: c3dlazy.open(path).close()], repeat)
+    r["open_ratio"] = co / bo
+    r["open_ms"] = co * 1e3
+    return r
 
 
-def baseline_slice(path: Path, f: c3dlazy.C3DFile, lo: int, n: int) -> np.ndarray:
-    lay = f.layout
-    word = lay.number_format.int16 if lay.storage == "int" else np.dtype("<f4")
-    mm = np.memmap(path, dtype=word, mode="r", offset=lay.frame_offset(lo),
-                   shape=(n, lay.values_per_frame))
-    return mm.astype(np.float32)
+# ----------------------------------------------------------------------------- fresh processes
+CHILD = r'''
+import json, resource, sys, time
+import numpy as np
+tool, task, path, frames, window = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), int(sys.argv[5])
+mid = max(0, (frames - window) // 2)
+mod = __import__(tool)          # imported before the clock starts
+t = time.perf_counter()
+if tool == "c3dlazy":
+    with mod.open(path) as f:
+        S = f.analog_samples_per_frame
+        if task == "read_all":
+            np.asarray(f.points); np.asarray(f.analogs)
+        elif task == "window":
+            f.points[mid:mid + window]; f.analogs[mid * S:(mid + window) * S]
+        else:
+            for _ in f.iter_chunks():
+                pass
+elif tool == "ezc3d":
+    c = mod.c3d(path)
+    pts, ana = c["data"]["points"], c["data"]["analogs"]
+    if task == "window":
+        pts[:, :, mid:mid + window].copy()
+elif tool == "c3d":
+    with open(path, "rb") as fh:
+        reader = mod.Reader(fh)
+        keep = []
+        for i, frame in enumerate(reader.read_frames()):
+            if task == "window":
+                if i >= mid + window:
+                    break
+                if i >= mid:
+                    keep.append(frame)
+            elif task == "read_all":
+                keep.append(frame)
+elif tool == "sqzc3d":
+    if task == "read_all":
+        v = mod.read(path); v.points; v.analogs
+    elif task == "window":
+        v = mod.read(path, start_frame=mid, frame_count=window); v.points; v.analogs
+    else:
+        for lo in range(0, frames, 1024):
+            v = mod.read(path, start_frame=lo, frame_count=min(1024, frames - lo))
+            v.points; v.analogs
+dt = time.perf_counter() - t
+print(json.dumps({"s": dt, "rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+'''
+
+
+def run_fresh(tool: str, task: str, path: Path, frames: int, timeout: float = 300.0,
+              mem_gib: float = 6.0) -> dict[str, float] | str:
+    """One task in a fresh interpreter (address space capped): its time and peak RSS."""
+    def cap() -> None:
+        lim = int(mem_gib * 2 ** 30)
+        resource.setrlimit(resource.RLIMIT_AS, (lim, lim))
+
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    try:
+        done = subprocess.run([sys.executable, "-c", CHILD, tool, task, str(path), str(frames),
+                               str(WINDOW)], capture_output=True, text=True, timeout=timeout,
+                              preexec_fn=cap, env=env)
+    except subprocess.TimeoutExpired:
+        return f"> {timeout:.0f} s"
+    if done.returncode != 0:
+        last = (done.stderr.strip().splitlines() or ["exit %d" % done.returncode])[-1]
+        return "fails: " + last[:60]
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def available(tool: str) -> bool:
+    try:
+        __import__(tool)
+    except Exception:
+        return False
+    return True
+
+
+# ----------------------------------------------------------------------------- report
+def report(kind: str, path: Path, repeat: int, peers: list[str], fresh_repeat: int) -> None:
+    r = run_local(path, repeat)
+    with c3dlazy.open(path) as f:
+        frames = f.frame_count
+        base_s = r["baseline_s"]
+        n = min(WINDOW, frames)
+        (win_base,) = best([lambda: baseline(path, f, (frames - n) // 2, n)], repeat)
+    print(f"\n== {kind}: {path.name}, {r['file_mb']:.0f} MB, {frames} frames; "
+          f"baseline read {base_s * 1e3:.1f} ms, window {win_base * 1e3:.2f} ms")
+    print(f"  read all (points + analogs)       {r['read_all']:.2f}x")
+    print(f"  into out= buffers, re-read        {r['into_ratio']:.2f}x  "
+          f"{r['into_gbs']:.2f} GB/s of file bytes")
+    print(f"  1000-frame window start/mid/end   {r['win_start']:.2f} / {r['win_mid']:.2f} / "
+          f"{r['win_end']:.2f}x")
+    print(f"  stream all (iter_chunks)          {r['stream']:.2f}x")
+    print(f"  points[:, [3, 7]] vs whole points {r['sel_pts_vs_whole']:.3f} "
+          f"(returns {r['sel_pts_share']:.3f} of it)")
+    print(f"  analogs[:, 0] vs whole analogs    {r['sel_ana_vs_whole']:.3f} "
+          f"(returns {r['sel_ana_share']:.3f} of it)")
+    print(f"  open                              {r['open_ratio']:.2f}x the plain header "
+          f"parse, {r['open_ms']:.2f} ms")
+    tools = ["c3dlazy"] + [p for p in peers if available(p)]
+    missing = [p for p in peers if not available(p)]
+    if missing:
+        print(f"  not installed: {', '.join(missing)}")
+    print(f"  fresh process (best of {fresh_repeat}): ratio to the baseline, peak RSS")
+    for tool in tools:
+        cells = []
+        for task, ref in (("read_all", base_s), ("window", win_base), ("stream", base_s)):
+            if tool in ("ezc3d",) and task == "stream":
+                cells.append(f"{task} n/a")
+                continue
+            got = [run_fresh(tool, task, path, frames) for _ in range(fresh_repeat)]
+            ok = [g for g in got if isinstance(g, dict)]
+            if not ok:
+                cells.append(f"{task} {got[0]}")
+                continue
+            s = min(g["s"] for g in ok)
+            rss = max(g["rss_mib"] for g in ok)
+            cells.append(f"{task} {s / ref:.2f}x {rss:.0f} MiB")
+        print(f"    {tool:<8} " + "  |  ".join(cells))
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--mb", type=int, default=400, help="size of each generated file")
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--frames", type=int, default=30000)
+    ap.add_argument("--points", type=int, default=160)
+    ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--fresh-repeat", type=int, default=2)
     ap.add_argument("--kinds", default=",".join(KINDS))
-    ap.add_argument("--dir", default=None, help="where to keep the generated files")
+    ap.add_argument("--peers", default=",".join(PEERS), help="comma list, or 'none'")
+    ap.add_argument("--dir", default=None, help="keep the generated files here")
     args = ap.parse_args()
     folder = Path(args.dir or tempfile.mkdtemp(prefix="c3dlazy-bench-"))
     folder.mkdir(parents=True, exist_ok=True)
-    print(f"files in {folder}, {args.mb} MB each, best of {args.repeat}; ratios = c3dlazy / "
-          "numpy memmap+astype of the same file (lower is better)")
-    header = f"{'kind':<12} {'points':>7} {'analogs':>8} {'all3':>6} {'chunks':>7} " \
-             f"{'slice':>6} {'open ms':>8} {'baseline s':>10}"
-    print(header)
+    peers = [] if args.peers == "none" else [p for p in args.peers.split(",") if p]
+    print(f"c3dlazy {c3dlazy.__version__ if hasattr(c3dlazy, '__version__') else ''} "
+          f"numpy {np.__version__}, {os.cpu_count()} cpus; files in {folder}; "
+          f"best of {args.repeat}, interleaved; ratios = tool / plain numpy (lower is better)")
     for kind in args.kinds.split(","):
-        path = folder / f"{kind}-{args.mb}mb.c3d"
+        path = folder / f"{kind}-{args.frames}x{args.points}.c3d"
         if not path.exists():
-            make_file(path, kind, args.mb)
-        r = run(kind, path, args.repeat)
-        print(f"{kind:<12} {r['points']:>7.2f} {r['analogs']:>8.2f} "
-              f"{r['points+residuals+analogs']:>6.2f} {r['iter_chunks']:>7.2f} "
-              f"{r['slice_1000']:>6.2f} {r['open_ms']:>8.2f} {r['baseline_s']:>10.3f}")
-        if not args.dir:
-            os.unlink(path)
+            make_file(path, kind, frames=args.frames, points=args.points)
+        try:
+            report(kind, path, args.repeat, peers, args.fresh_repeat)
+        finally:
+            if not args.dir:
+                os.unlink(path)
     if not args.dir:
         os.rmdir(folder)
 
