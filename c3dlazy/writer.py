@@ -140,6 +140,7 @@ class _Rec:
     value: Any = None           # char/byte: bytes; int: int64 array (pattern); float: float32 array
     raw: bytes | None = None    # value bytes already in the target format (copy)
     max_dims: int = 7           # copy writes what the reader accepted (the byte holds 255)
+    origin: int | None = None   # copy: file offset of the source record
 
     @property
     def key(self) -> str:
@@ -960,13 +961,16 @@ def _copy_records(f: Any, sfmt: NumberFormat, dfmt: NumberFormat) -> list[_Rec]:
         with _unrepresentable(where):
             raw = _recode_words(index.value_bytes(ref), sfmt, dfmt, ref.type)
         recs.append(_Rec("param", bytes(ref.name_raw), ref.group_id, ref.locked, desc, ref.type,
-                         tuple(ref.dims), None, raw, max_dims=255))
+                         tuple(ref.dims), None, raw, max_dims=255, origin=ref.offset))
     return recs
 
 
-def _param_recs(recs: list[_Rec], group: str, name: str) -> list[_Rec]:
-    gids = {r.gid for r in recs if r.kind == "group" and r.key == group}
-    return [r for r in recs if r.kind == "param" and r.gid in gids and r.key == name]
+def _param_recs(f: Any, recs: list[_Rec], key: str) -> list[_Rec]:
+    """The record the reader uses for ``key`` (its look-up, aliases included), if any."""
+    p = f.parameter_index.find(key)
+    if p is None:
+        return []
+    return [r for r in recs if r.kind == "param" and r.origin == p.record.offset]
 
 
 def _set_first_number(rec: _Rec, value: float, fmt: NumberFormat) -> None:
@@ -997,13 +1001,13 @@ def _state_decisions(f: Any, recs: list[_Rec], fmt: NumberFormat) -> None:
         return
     for group, name, value in (("POINT", "USED", lay.point_count),
                                ("ANALOG", "USED", lay.analog_channel_count)):
-        for r in _param_recs(recs, group, name):
+        for r in _param_recs(f, recs, f"{group}:{name}"):
             with _unrepresentable(f"{group}:{name}"):
                 _set_first_number(r, value, fmt)
     h = f.header
     header_says_float = math.isfinite(h.scale) and h.scale < 0
     if lay.point_count or lay.analog_per_frame:
-        for r in _param_recs(recs, "POINT", "SCALE"):
+        for r in _param_recs(f, recs, "POINT:SCALE"):
             if r.type == 4 and r.raw:
                 stated = float(fmt.reals(r.raw[:4])[0][0])
                 if not math.isfinite(stated) or stated == 0 or \
@@ -1056,7 +1060,7 @@ def _copy_section(f: Any, recs: list[_Rec], fmt: NumberFormat) -> tuple[bytes, i
 
     section = encoded(None)
     data_start = 2 + len(section) // BLOCK
-    data_recs = [r for r in _param_recs(recs, "POINT", "DATA_START")
+    data_recs = [r for r in _param_recs(f, recs, "POINT:DATA_START")
                  if r.type == 2 and r.raw is not None and len(r.raw) >= 2]
     for r in data_recs:
         r.raw = _u16_bytes(fmt, [data_start]) + (r.raw or b"")[2:]

@@ -6,6 +6,9 @@
 ``stream``  the same from a non-seekable stream (header buffered, frames read forward)
 ``params``  the parameter walk alone: ``walk_records`` + ``ParameterIndex`` + every
             value (:func:`fuzz.promise.check_params`; byte 0 selects format and mode)
+``copy``    lenient open, ``c3dlazy.copy()`` to a buffer, re-open, compare everything
+            (:func:`fuzz.copy_promise.check_copy`, issue 15): an identical copy or a
+            named ``C3DError``, never another exception
 
 ``--structured`` (default for ``full`` and ``stream``) installs the structure-aware
 custom mutator of :mod:`fuzz.mutate`, which keeps the key, the parameter pointer and
@@ -27,7 +30,7 @@ with atheris.instrument_imports(include=["c3dlazy"]):
     import c3dlazy
     import c3dlazy.parameters
 
-from fuzz import mutate, promise
+from fuzz import copy_promise, mutate, promise
 
 #: the full-file targets use the default (auto) read cap with a small constant: 64 MiB plus
 #: READ_EXPANSION x the data bytes present. Arrays never legitimately need more for inputs of
@@ -47,8 +50,13 @@ def target_params(data: bytes) -> None:
     promise.check_params(data)
 
 
-TARGETS = {"full": target_full, "stream": target_stream, "params": target_params}
-STRUCTURED_DEFAULT = {"full": True, "stream": True, "params": False}
+def target_copy(data: bytes) -> None:
+    copy_promise.check_copy(data, limits=LIMITS)
+
+
+TARGETS = {"full": target_full, "stream": target_stream, "params": target_params,
+           "copy": target_copy}
+STRUCTURED_DEFAULT = {"full": True, "stream": True, "params": False, "copy": True}
 
 
 def _custom_mutator(data: bytes, max_size: int, seed: int) -> bytes:
