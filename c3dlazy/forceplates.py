@@ -191,6 +191,20 @@ class ForcePlatform:
         out = ch if which == "raw" else self._outputs(ch)[which]
         return out[0] if one else out
 
+    def from_channels(self, samples: np.ndarray) -> dict[str, np.ndarray]:
+        """``forces``, ``moments``, ``center_of_pressure``, ``free_moment`` (each (n, 3)) from
+        calibrated samples of this plate's channels, ``(n, len(channels))`` -- e.g.
+        ``chunk.analogs[:, fp.channels]`` of :meth:`C3DFile.iter_chunks` (streams too)."""
+        if not self.usable:
+            raise C3DError(f"force platform {self.index + 1} is not usable: {self.diagnostic}",
+                           code="FP_UNUSABLE", where=f"{GROUP} plate {self.index + 1}")
+        ch = np.asarray(samples, dtype=np.float64)
+        if ch.ndim != 2 or ch.shape[1] != len(self.channels):
+            raise ValueError(f"samples must have shape (n, {len(self.channels)}), not {ch.shape}")
+        base = self.baseline
+        with guard(f"computing force platform {self.index + 1}"):
+            return self._outputs(ch - base if base is not None else ch)
+
     def _outputs(self, ch: np.ndarray) -> dict[str, np.ndarray]:
         """Forces, moments about the surface centre, COP and free moment (plate frame ->
         lab frame) of ``ch`` (n, channels)."""

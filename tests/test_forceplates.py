@@ -476,3 +476,35 @@ def test_positive_az0_cop_lies_under_the_foot(rel: str) -> None:
 
             ours, theirs = nearest(cop), nearest(e["center_of_pressure"].T)
             assert ours < 50 and ours < 0.5 * theirs, (ours, theirs)
+
+
+def test_from_channels_of_a_streamed_chunk() -> None:
+    data = corpus_path("c3d.org/sample_10/TYPE-3.c3d").read_bytes()
+    with c3dlazy.open(data) as f:
+        want = {k: np.asarray(getattr(f.force_platforms[0], k)) for k in
+                ("forces", "moments", "center_of_pressure", "free_moment")}
+    import io
+
+    class Pipe(io.RawIOBase):
+        def __init__(self, b: bytes) -> None:
+            self._b, self._i = b, 0
+
+        def readable(self) -> bool:
+            return True
+
+        def readinto(self, buf) -> int:
+            n = min(len(buf), len(self._b) - self._i)
+            buf[:n] = self._b[self._i:self._i + n]
+            self._i += n
+            return n
+
+    with c3dlazy.open(Pipe(data)) as f:
+        fp = f.force_platforms[0]
+        S = f.analog_samples_per_frame
+        for chunk in f.iter_chunks(frames=100):
+            got = fp.from_channels(chunk.analogs[:, list(fp.channels)])
+            rows = slice(chunk.start * S, chunk.stop * S)
+            for k, v in got.items():
+                np.testing.assert_array_equal(v, want[k][rows])
+        with pytest.raises(ValueError):
+            fp.from_channels(np.zeros((3, 2)))
