@@ -22,6 +22,7 @@ from .header import Header, HeaderEvent
 from .layout import FrameLayout
 from .limits import Limits
 from .parameters import Group, Parameter, ParameterNotFound
+from .push import PushReader
 from .repair import Fix, RepairReport, repair  # c3dlazy.repair is the function
 from .writer import ParamSpec, Writer, copy, write
 
@@ -45,6 +46,7 @@ __all__ = [
                      "ParamSpec",
                      "Parameter",
                      "ParameterNotFound",
+                     "PushReader",
                      "RepairReport",
                      "Severity",
                      "TruncatedError",
