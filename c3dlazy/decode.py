@@ -287,7 +287,16 @@ class PointDecoder:
         """Fourth words outside 0..32767 (C3D-FORMAT.md 5.4): (invalid index, unknown index)."""
         if idx.size == 0:
             return idx, idx
-        v = w4f.reshape(-1)[idx].astype(np.float64)
+        if w4f.ndim == 2:      # a strided view: gather by (frame, point), no flattening copy
+            picked = w4f[np.divmod(idx, w4f.shape[1])]
+        else:
+            picked = w4f.reshape(-1)[idx]
+        bits = picked.view(picked.dtype.str.replace("f", "u"))
+        if ((bits > 0x80000000) & (bits < 0xC7000100)).all():
+            # the usual case: every special is negative and above -32769.0 (e.g. -1.0):
+            # all invalid, none unknown, none saturated, as the float64 rule below says
+            return idx, idx[:0]
+        v = picked.astype(np.float64)
         in_range = np.isfinite(v) & (v > -32769.0) & (v < 65536.0)
         unknown = idx[~in_range]
         safe = np.where(in_range, v, 0.0)

@@ -211,3 +211,35 @@ def test_analog_blocks_of_any_size(capture, monkeypatch):
         monkeypatch.setattr(decode, "ANALOG_BLOCK_BYTES", block)
         np.testing.assert_array_equal(np.asarray(f.analogs), whole)
         np.testing.assert_array_equal(f.analogs[:, [4, 1]], whole[:, [4, 1]])
+
+
+#: fourth words and what C3D-FORMAT.md 5.4 makes of them: valid, invalid or unknown
+W4_RULE = [(0.0, "valid"), (5.0, "valid"), (32766.0, "valid"), (-0.0, "valid"),
+           (-1.0, "invalid"), (-0.5, "invalid"), (-1e-40, "invalid"), (-32768.5, "invalid"),
+           (40000.0, "invalid"), (32768.0, "invalid"), (-32769.0, "unknown"),
+           (65536.0, "unknown"), (np.inf, "unknown"), (np.nan, "unknown"), (-np.inf, "unknown")]
+
+
+@pytest.mark.parametrize("only_negative", [True, False])
+def test_fourth_word_classes(tmp_path, only_negative):
+    rule = [r for r in W4_RULE if r[1] == "valid" or (r[0] < 0 and r[1] == "invalid")] \
+        if only_negative else W4_RULE
+    n = len(rule)
+    path = tmp_path / "w4.c3d"
+    pts = np.arange(3 * n * 2, dtype=np.float32).reshape(2, n, 3) + 1
+    with c3dlazy.Writer(path, n_points=n, point_rate=10.0, scale=-1.0) as w:
+        w.write_frames(pts)
+    data = bytearray(path.read_bytes())
+    with c3dlazy.open(bytes(data)) as f:
+        start = f.layout.data_offset
+    for frame in range(2):
+        for i, (w4, _kind) in enumerate(rule):
+            at = start + frame * 16 * n + 16 * i + 12
+            data[at:at + 4] = np.float32(w4).tobytes()
+    with c3dlazy.open(bytes(data), mode="lenient") as f:
+        xyz, res = np.asarray(f.points), np.asarray(f.residuals)
+    for i, (w4, kind) in enumerate(rule):
+        assert np.isnan(xyz[:, i]).all() == (kind == "invalid"), (w4, kind)
+        assert np.isnan(res[:, i]).all() == (kind != "valid"), (w4, kind)
+        if kind == "valid":
+            assert (res[:, i] == (int(w4) & 0xFF)).all()
