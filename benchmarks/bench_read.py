@@ -2,8 +2,16 @@
 
     python -m pytest benchmarks/bench_read.py --benchmark-group-by=param:kind
 
-Compare the ``numpy_baseline`` row of each group with the c3dlazy rows (ratios, not absolute
-times: machines here are shared). ``benchmarks/compare.py`` prints the ratios directly.
+Each group has a ``numpy_baseline`` row; compare the c3dlazy rows with it (ratios, not
+absolute times: machines here are shared). ``benchmarks/compare.py`` prints the ratios and
+the peers directly.
+
+Ratio limits: ``test_ratios`` measures every task interleaved with the baseline (best of
+several rounds) and checks the ratio against ``LIMITS`` — only outside the quick mode
+(``C3DLAZY_BENCH_QUICK=1``, used by CI on small files with one round so that the suite
+cannot rot). ``LIMITS`` are regression guards set from measurements on the 2-core VM
+(README, Performance) with room for its noise; ``TARGETS`` are issue 14's goals, printed
+next to the measured ratio.
 """
 
 from __future__ import annotations
@@ -12,56 +20,149 @@ import os
 
 import numpy as np
 import pytest
-from compare import baseline, make_file
+from compare import baseline, baseline_open, best, make_file
 
 import c3dlazy
 
 pytest.importorskip("pytest_benchmark")
 
 KINDS = ["intel-float", "intel-int", "mips-float", "dec-float", "dec-int"]
-#: CI runs the suite in a quick mode (small files, one round) so that it cannot rot
-MB = 2 if os.environ.get("C3DLAZY_BENCH_QUICK") else 64
+QUICK = bool(os.environ.get("C3DLAZY_BENCH_QUICK"))
+#: CI's quick mode: small files, one round; otherwise the issue-14 shape (30000 x 160)
+FRAMES = 600 if QUICK else 30000
+WINDOW = 100 if QUICK else 1000
+
+#: ratio to the baseline a task must stay under (regression guards; see the module doc)
+LIMITS = {
+    "read_all": {"intel-float": 0.9, "intel-int": 0.7, "mips-float": 1.0, "dec-float": 1.6,
+                 "dec-int": 0.7},
+    "window": 1.3,
+    "stream": {"intel-float": 1.1, "intel-int": 0.7, "mips-float": 1.2, "dec-float": 1.6,
+               "dec-int": 0.7},
+    "into": {"intel-float": 0.8, "intel-int": 0.6, "mips-float": 0.9, "dec-float": 1.4,
+             "dec-int": 0.6},
+    "select_points": 0.2,     # points[:, [3, 7]] over a whole points read
+    "select_analog": 0.6,     # analogs[:, 0] over a whole analogs read
+}
+TARGETS = {"read_all": {"intel-float": 0.5, "intel-int": 0.5, "mips-float": 0.7},
+           "window": 1.0, "stream": 0.8}
+
+
+def _limit(task: str, kind: str) -> float:
+    v = LIMITS[task]
+    return v[kind] if isinstance(v, dict) else v
 
 
 @pytest.fixture(scope="module", params=KINDS)
 def capture(request, tmp_path_factory):
     path = tmp_path_factory.mktemp("bench") / f"{request.param}.c3d"
-    make_file(path, request.param, mb=MB)
+    make_file(path, request.param, frames=FRAMES)
     f = c3dlazy.open(path)
     yield request.param, path, f
     f.close()
 
 
+def _tag(benchmark, kind):
+    benchmark.extra_info["kind"] = kind
+
+
 def test_numpy_baseline(benchmark, capture):
     kind, path, f = capture
-    benchmark.extra_info["kind"] = kind
+    _tag(benchmark, kind)
     benchmark(baseline, path, f)
+
+
+def test_read_all(benchmark, capture):
+    kind, _path, f = capture
+    _tag(benchmark, kind)
+    benchmark(lambda: (np.asarray(f.points), np.asarray(f.analogs)))
 
 
 def test_read_points(benchmark, capture):
     kind, _path, f = capture
-    benchmark.extra_info["kind"] = kind
+    _tag(benchmark, kind)
     benchmark(np.asarray, f.points)
 
 
 def test_read_analogs(benchmark, capture):
     kind, _path, f = capture
-    benchmark.extra_info["kind"] = kind
+    _tag(benchmark, kind)
     benchmark(np.asarray, f.analogs)
+
+
+def test_reread_into_buffers(benchmark, capture):
+    kind, _path, f = capture
+    _tag(benchmark, kind)
+    pts = np.empty(f.points.shape, np.float32)
+    ana = np.empty(f.analogs.shape, np.float32)
+    benchmark(lambda: (f.points.read(out=pts), f.analogs.read(out=ana)))
+    np.testing.assert_array_equal(pts, np.asarray(f.points))
 
 
 def test_iter_chunks(benchmark, capture):
     kind, _path, f = capture
-    benchmark.extra_info["kind"] = kind
-    benchmark(lambda: [None for _ in f.iter_chunks(frames=8192)])
+    _tag(benchmark, kind)
+    benchmark(lambda: [None for _ in f.iter_chunks()])
 
 
-def test_middle_slice(benchmark, capture):
-    _kind, _path, f = capture
-    mid = f.frame_count // 2
-    benchmark(lambda: f.points[mid:mid + 1000])
+def test_window(benchmark, capture):
+    kind, _path, f = capture
+    _tag(benchmark, kind)
+    mid, S = f.frame_count // 2, f.analog_samples_per_frame
+    benchmark(lambda: (f.points[mid:mid + WINDOW], f.analogs[mid * S:(mid + WINDOW) * S]))
+
+
+def test_select_points(benchmark, capture):
+    kind, _path, f = capture
+    _tag(benchmark, kind)
+    benchmark(lambda: f.points[:, [3, 7]])
+
+
+def test_select_analog(benchmark, capture):
+    kind, _path, f = capture
+    _tag(benchmark, kind)
+    benchmark(lambda: f.analogs[:, 0])
 
 
 def test_open(benchmark, capture):
-    _kind, path, _f = capture
+    kind, path, _f = capture
+    _tag(benchmark, kind)
     benchmark(lambda: c3dlazy.open(path).close())
+
+
+def test_baseline_open(benchmark, capture):
+    kind, path, _f = capture
+    _tag(benchmark, kind)
+    benchmark(baseline_open, path)
+
+
+def test_ratios(capture, record_property):
+    """Every task interleaved with the baseline; ratio limits checked outside quick mode."""
+    kind, path, f = capture
+    rounds = 1 if QUICK else 7
+    S, F = f.analog_samples_per_frame, f.frame_count
+    pts = np.empty(f.points.shape, np.float32)
+    ana = np.empty(f.analogs.shape, np.float32)
+    base, read_all, into, stream, whole_p, whole_a, sel_p, sel_a = best([
+        lambda: baseline(path, f),
+        lambda: (np.asarray(f.points), np.asarray(f.analogs)),
+        lambda: (f.points.read(out=pts), f.analogs.read(out=ana)),
+        lambda: [None for _ in f.iter_chunks()],
+        lambda: np.asarray(f.points), lambda: np.asarray(f.analogs),
+        lambda: f.points[:, [3, 7]], lambda: f.analogs[:, 0]], rounds)
+    ratios = {"read_all": read_all / base, "into": into / base, "stream": stream / base,
+              "select_points": sel_p / whole_p, "select_analog": sel_a / whole_a}
+    for lo in (0, (F - WINDOW) // 2, F - WINDOW):
+        b, c = best([lambda lo=lo: baseline(path, f, lo, WINDOW),
+                     lambda lo=lo: (f.points[lo:lo + WINDOW], f.analogs[lo * S:(lo + WINDOW) * S])],
+                    rounds)
+        ratios["window"] = max(ratios.get("window", 0.0), c / b)
+    for task, r in ratios.items():
+        record_property(task, round(r, 3))
+        target = TARGETS.get(task)
+        goal = target.get(kind) if isinstance(target, dict) else target
+        print(f"{kind} {task}: {r:.2f}x (limit {_limit(task, kind)}, target {goal})")
+    if QUICK:
+        return
+    over = {t: round(r, 2) for t, r in ratios.items() if r > _limit(t, kind)}
+    assert not over, f"{kind}: ratios over their limits: {over}"

@@ -139,7 +139,6 @@ def run_local(path: Path, repeat: int) -> dict[str, float]:
         (into,) = best([lambda: (f.points.read(out=out_p), f.analogs.read(out=out_a))], repeat)
         r["into_ratio"] = into / base
         r["into_gbs"] = file_bytes / into / 1e9
-        del out_p, out_a
         n = min(WINDOW, F)
         ratios = []
         for lo in (0, (F - n) // 2, F - n):
@@ -166,7 +165,8 @@ def run_local(path: Path, repeat: int) -> dict[str, float]:
 CHILD = r'''
 import json, resource, sys, time
 import numpy as np
-tool, task, path, frames, window = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), int(sys.argv[5])
+tool, task, path = sys.argv[1:4]
+frames, window = int(sys.argv[4]), int(sys.argv[5])
 mid = max(0, (frames - window) // 2)
 mod = __import__(tool)          # imported before the clock starts
 t = time.perf_counter()
@@ -226,7 +226,7 @@ def run_fresh(tool: str, task: str, path: Path, frames: int, timeout: float = 30
     except subprocess.TimeoutExpired:
         return f"> {timeout:.0f} s"
     if done.returncode != 0:
-        last = (done.stderr.strip().splitlines() or ["exit %d" % done.returncode])[-1]
+        last = (done.stderr.strip().splitlines() or [f"exit {done.returncode}"])[-1]
         return "fails: " + last[:60]
     return json.loads(done.stdout.strip().splitlines()[-1])
 

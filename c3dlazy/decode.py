@@ -380,16 +380,22 @@ def decode_analogs(layout: FrameLayout, records: np.ndarray, cal: AnalogCalibrat
     flat = raw.reshape(n * S, A)
     if isinstance(channel_sel, np.ndarray):
         channel_sel = channel_sel.reshape(-1)
-    if layout.processor == "dec" and layout.storage == "float":
-        src = decode_raw_analogs(layout, records, sink)[:, channel_sel]
-    else:
-        src = flat[:, channel_sel]
+    src: np.ndarray | None = flat[:, channel_sel]
+    assert src is not None
     if src.ndim == 1:
         src = src[:, None]
     rows, cols = src.shape
     res = _check_out(out, (rows, cols), np.float32)
     if res is None:
         res = np.empty((rows, cols), np.float32)
+    if layout.processor == "dec" and layout.storage == "float":
+        # only the selected channels are converted, straight into the result
+        _vals, reserved = vax_to_ieee(src, out=res)
+        if reserved and sink is not None:
+            sink.report("DEC_RESERVED_OPERAND", "analog data",
+                        f"{reserved} VAX reserved operands in analog data read as NaN",
+                        raw=reserved, chosen="nan")
+        src = None
     off = np.atleast_1d(cal.offset[channel_sel]).astype(np.float32)
     fac = np.atleast_1d(cal.factor[channel_sel]).astype(np.float32)
     fix_cols = None
@@ -405,7 +411,8 @@ def decode_analogs(layout: FrameLayout, records: np.ndarray, cal: AnalogCalibrat
         for lo in range(0, rows, step):
             hi = min(rows, lo + step)
             blk = res[lo:hi]
-            np.copyto(blk, src[lo:hi], casting="unsafe")
+            if src is not None:
+                np.copyto(blk, src[lo:hi], casting="unsafe")
             if fix_cols is not None:
                 part = blk[:, fix_cols]
                 part[part < 0] += np.float32(65536.0)
