@@ -27,6 +27,8 @@ or memory). Exit status: 0 all valid, 1 worst is warnings, 2 any invalid.
 from __future__ import annotations
 
 import math
+import os
+import stat
 import time
 from collections.abc import Callable, Iterable
 from typing import Any
@@ -47,7 +49,9 @@ __all__ = [
     "diagnostic_record",
     "error_record",
     "exit_status",
+    "frames_per_chunk",
     "info_record",
+    "invalid_record",
     "jsonable",
     "summarise",
     "validate",
@@ -125,14 +129,58 @@ def validation_record(file: str, mode: str, reader: Any | None, frames_read: int
     }
 
 
+def invalid_record(file: str, mode: str, code: str, message: str,
+                   seconds: float = 0.0) -> dict[str, Any]:
+    """The record of an input that was never read (unreadable path, worker killed, ...)."""
+    return validation_record(file, mode, None, 0, error_record(code, message), seconds)
+
+
+#: decoded bytes per frame: points (xyz float32 + residual float32 + camera byte), analogs
+def _decoded_frame_bytes(f: Any) -> int:
+    return 17 * f.point_count + 4 * f.analog_channel_count * max(1, f.analog_samples_per_frame)
+
+
+def frames_per_chunk(f: Any, budget_bytes: int = 8 << 20) -> int:
+    """Frames per ``iter_chunks`` chunk so that one decoded chunk holds about ``budget_bytes``."""
+    return max(1, min(65536, budget_bytes // max(1, _decoded_frame_bytes(f))))
+
+
+_OS_CODES = ((FileNotFoundError, "NOT_FOUND"), (IsADirectoryError, "IS_A_DIRECTORY"),
+             (PermissionError, "PERMISSION_DENIED"))
+
+
+def _os_error(label: str, exc: OSError) -> dict[str, str]:
+    code = next((c for t, c in _OS_CODES if isinstance(exc, t)), "OPEN_FAILED")
+    return error_record(code, f"{label}: {exc.strerror or exc}")
+
+
+def _path_source(source: Any) -> tuple[Any, Any]:
+    """A path is opened once first, so an unreadable one fails with its OS reason; a pipe,
+    FIFO or device path is then read as a stream (it cannot be mapped)."""
+    if not isinstance(source, (str, os.PathLike)):
+        return source, None
+    fh = open(source, "rb")    # noqa: SIM115 - returned to the caller, who closes it
+    try:
+        regular = stat.S_ISREG(os.fstat(fh.fileno()).st_mode)
+    except OSError:
+        fh.close()
+        raise
+    if regular:
+        fh.close()
+        return source, None
+    return fh, fh
+
+
 def validate(source: SourceLike, *, mode: str = "lenient", name: str | None = None,
-             chunk_frames: int = 4096, limits: Limits | None = None,
+             chunk_frames: int | None = None, limits: Limits | None = None,
              backend: str | None = None,
              progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
     """Open ``source`` and decode every frame; return its validation record.
 
     Never raises for file content: a :class:`C3DError` becomes ``verdict="invalid"``
-    with its code, an unreadable path ``OPEN_FAILED`` / ``NOT_FOUND``.
+    with its code, an unreadable path ``NOT_FOUND`` / ``IS_A_DIRECTORY`` /
+    ``PERMISSION_DENIED`` / ``OPEN_FAILED``. A path that names a pipe or FIFO is read
+    as a stream. ``chunk_frames`` defaults to about 8 MB of decoded data per chunk.
     ``progress(frames_done, frames_total)`` is called after every chunk.
     """
     label = _label(source, name)
@@ -140,10 +188,12 @@ def validate(source: SourceLike, *, mode: str = "lenient", name: str | None = No
     f: C3DFile | None = None
     frames_read = 0
     error: dict[str, Any] | None = None
+    handle = None
     try:
+        source, handle = _path_source(source)
         f = c3d_open(source, mode=mode, limits=limits, backend=backend)
         try:
-            for chunk in f.iter_chunks(frames=chunk_frames):
+            for chunk in f.iter_chunks(frames=chunk_frames or frames_per_chunk(f)):
                 frames_read = chunk.stop
                 if progress is not None:
                     progress(frames_read, f.frame_count)
@@ -151,14 +201,11 @@ def validate(source: SourceLike, *, mode: str = "lenient", name: str | None = No
             f.close()
     except C3DError as exc:
         error = error_record(exc.code, str(exc))
-    except FileNotFoundError as exc:
-        error = error_record("NOT_FOUND", f"{label}: {exc.strerror or exc}")
-    except IsADirectoryError as exc:
-        error = error_record("IS_A_DIRECTORY", f"{label}: {exc.strerror or exc}")
-    except PermissionError as exc:
-        error = error_record("PERMISSION_DENIED", f"{label}: {exc.strerror or exc}")
     except OSError as exc:
-        error = error_record("OPEN_FAILED", f"{label}: {exc.strerror or exc}")
+        error = _os_error(label, exc)
+    finally:
+        if handle is not None:
+            handle.close()
     return validation_record(label, mode, f, frames_read, error, time.perf_counter() - start)
 
 

@@ -1,4 +1,5 @@
-"""The shipped sample file and the command line (info, params, validate)."""
+"""The shipped sample file and the command line in-process (info, params, validate);
+the installed entry point is tested in test_cli_entry.py and test_cli_batch.py."""
 
 from __future__ import annotations
 
@@ -49,12 +50,15 @@ def test_params_json(capsys) -> None:
 
 
 def test_validate_ok_and_failure(capsys, tmp_path) -> None:
+    # issue 10 semantics: verdict valid/warnings/invalid, exit 0/1/2, one JSON line per input
     assert main(["validate", "--sample", "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
-    assert res["ok"] and res["frames_read"] == 200 and res["invalid_point_samples"] == 8
+    assert res["verdict"] == "valid" and res["frames_read"] == 200 and res["error"] is None
     bad = tmp_path / "bad.c3d"
     bad.write_bytes(b"\x02\x51" + bytes(510))
-    assert main(["validate", str(bad), "--json"]) == 1
+    assert main(["validate", str(bad), "--json"]) == 2
     res = json.loads(capsys.readouterr().out)
-    assert not res["ok"] and res["error"]["code"] == "NOT_C3D"
-    assert main(["info", str(bad)]) == 1
+    assert res["verdict"] == "invalid" and res["error"]["code"] == "NOT_C3D"
+    assert main(["info", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"c3dlazy: {bad}: [NOT_C3D]") and err.count("\n") == 1

@@ -1,0 +1,58 @@
+"""``c3dlazy info FILE [--json]``: summary, interpretation and diagnostics (no frame data)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+from ..verdict import info_record, jsonable
+from .common import add_input_options, one_input, open_input
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser("info", help="summary of a file",
+                       description="Header, counts, rates, labels, the reader's decisions and "
+                                   "diagnostics. Reads no frame data.")
+    p.add_argument("file", nargs="?", metavar="FILE", help="C3D file, - for standard input")
+    add_input_options(p)
+    p.add_argument("--json", action="store_true", help="one JSON object")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    path = one_input(args, parser)
+    with open_input(path, strict=args.strict) as f:
+        rec = info_record(f)
+        rec["file"] = path
+    if args.json:
+        print(json.dumps(jsonable(rec), indent=2))
+    else:
+        print_info(rec)
+    return 0
+
+
+def print_info(info: dict[str, Any]) -> None:
+    print(f"{info['file']}")
+    print(f"  format      {info['processor']} / {info['storage']}")
+    dur = f" ({info['duration_s']:.3f} s)" if info["duration_s"] else ""
+    print(f"  frames      {info['frames']} from frame {info['first_frame']}{dur}")
+    print(f"  points      {info['points']} at {info['point_rate']:g} Hz")
+    print(f"  analog      {info['analog_channels']} channels x {info['analog_samples_per_frame']}"
+          f" samples/frame at {info['analog_rate']:g} Hz")
+    print(f"  parameters  {info['parameters']} in {info['groups']} groups")
+    labels = info["point_labels"]
+    if labels:
+        more = f" ... (+{len(labels) - 10})" if len(labels) > 10 else ""
+        print(f"  labels      {', '.join(labels[:10])}{more}")
+    if info["header_events"]:
+        print(f"  events      {len(info['header_events'])} in the header")
+    interp = info["interpretation"]
+    print(f"  data start  block {interp.get('data_start')} ({interp.get('data_start_source')}); "
+          f"frame count from {interp.get('frame_count_source')}")
+    diags = info["diagnostics"]
+    print(f"  diagnostics {len(diags)}")
+    for d in diags[:20]:
+        print(f"    {d['severity'].upper():5} {d['code']}: {d['message']}")
+    if len(diags) > 20:
+        print(f"    ... {len(diags) - 20} more (use --json)")

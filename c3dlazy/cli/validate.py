@@ -1,0 +1,155 @@
+"""``c3dlazy validate [--strict] [--json] [--jobs N] [--timeout S] [--max-memory MB] PATH...``
+
+Decodes every frame of every input and gives each one verdict: ``valid``, ``warnings`` or
+``invalid`` (see :mod:`c3dlazy.verdict`). Exit status 0 when all are valid, 1 when the worst
+is ``warnings``, 2 when any is ``invalid``. PATH is a file, a directory (every ``*.c3d``
+below it, case-insensitive, sorted) or ``-`` (standard input, streamed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from collections import Counter
+from collections.abc import Iterator
+from typing import Any
+
+from .. import verdict
+from .batch import Record, WorkerPool, run_in_process
+from .common import STDIN, Progress, add_input_options, sample_path
+
+
+def _positive(kind: type) -> Any:
+    def parse(text: str) -> Any:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not value > 0:
+            raise argparse.ArgumentTypeError(f"{text!r} must be > 0")
+        return value
+    return parse
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser(
+        "validate", help="decode every frame of files/directories; verdicts and exit status",
+        description="One verdict per input: valid (no warn/error diagnostic), warnings (read, "
+                    "but something was recovered or is inconsistent), invalid (refused, "
+                    "unreadable, or its worker ran out of time or memory). Exit status 0 all "
+                    "valid, 1 worst is warnings, 2 any invalid.")
+    p.add_argument("paths", nargs="*", metavar="PATH",
+                   help="file, directory (recursive *.c3d) or - for standard input")
+    add_input_options(p)
+    p.add_argument("--json", action="store_true",
+                   help="JSON Lines: one object per input, flushed as each finishes")
+    p.add_argument("--jobs", type=_positive(int), metavar="N",
+                   help="validate in N worker processes (results in order of completion)")
+    p.add_argument("--timeout", type=_positive(float), metavar="S",
+                   help="seconds per input in a worker; then the worker is killed "
+                        "(WORKER_TIMEOUT)")
+    p.add_argument("--max-memory", type=_positive(float), metavar="MB",
+                   help="address space a worker may add to what it holds at start "
+                        "(RLIMIT_AS; WORKER_MEMORY)")
+    p.set_defaults(run=run)
+
+
+def expand(paths: list[str], mode: str) -> Iterator[str | Record]:
+    """Each input path, a directory's ``*.c3d`` files in sorted order, or the record of a
+    directory that holds none."""
+    for path in paths:
+        if path == STDIN or not os.path.isdir(path):
+            yield path
+            continue
+        found = False
+        for root, dirs, files in os.walk(path):
+            dirs.sort()
+            for name in sorted(files):
+                if name.lower().endswith(".c3d"):
+                    found = True
+                    yield os.path.join(root, name)
+        if not found:
+            yield verdict.invalid_record(path, mode, "NO_C3D_FILES",
+                                         f"{path}: no *.c3d file in this directory")
+
+
+def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    paths = list(args.paths) + ([str(sample_path())] if args.sample else [])
+    if not paths:
+        parser.error("give at least one PATH (- for standard input) or --sample")
+    if paths.count(STDIN) > 1:
+        parser.error("standard input (-) can be read only once")
+    mode = "strict" if args.strict else "lenient"
+    items = list(expand(paths, mode))
+    ready = [i for i in items if isinstance(i, dict)]
+    todo = [i for i in items if isinstance(i, str)]
+    report = Report(len(items), args.json, args)
+    for rec in ready:
+        report.emit(rec)
+    pooled = args.jobs is not None or args.timeout is not None or args.max_memory is not None
+    if pooled:
+        pool = WorkerPool(args.jobs or 1, mode, timeout=args.timeout,
+                          max_memory_mb=args.max_memory)
+        pool.run(todo, report.emit)
+    else:
+        frames = report.frame_progress if len(items) == 1 else None
+        run_in_process(todo, mode, report.emit, progress=frames)
+    report.finish()
+    return verdict.exit_status(report.verdicts)
+
+
+class Report:
+    """Prints each record as it arrives (text or JSON Lines) and keeps the verdicts."""
+
+    def __init__(self, total: int, as_json: bool, args: argparse.Namespace) -> None:
+        self.args = args          # args.current_input names the input in a one-line error
+        self.total = total
+        self.as_json = as_json
+        self.verdicts: list[str] = []
+        self.files = Progress("files", enabled=False if as_json else None)
+        self.frames = Progress("frames", enabled=self.files.enabled)
+
+    def frame_progress(self, done: int, total: int) -> None:
+        self.frames.update(done, total)
+
+    def emit(self, rec: Record) -> None:
+        self.verdicts.append(rec["verdict"])
+        self.args.current_input = rec["file"]
+        self.frames.clear()
+        self.files.clear()
+        if self.as_json:
+            print(json.dumps(verdict.jsonable(rec)), flush=True)
+        else:
+            print(text(rec), flush=True)
+        if self.total > 1:
+            self.files.update(len(self.verdicts), self.total)
+
+    def finish(self) -> None:
+        self.files.close()
+        self.frames.close()
+        if self.as_json or self.total < 2:
+            return
+        counts = Counter(self.verdicts)
+        seconds = max(self.files.elapsed(), 1e-9)
+        print(f"{self.total} inputs: {counts['valid']} valid, {counts['warnings']} warnings, "
+              f"{counts['invalid']} invalid ({self.total / seconds:,.0f} files/s)", flush=True)
+
+
+def text(rec: Record) -> str:
+    """``FILE: VERDICT (...)`` and, indented, the warn/error diagnostics or the error."""
+    name = "<stdin>" if rec["file"] == STDIN else rec["file"]
+    if rec["verdict"] == verdict.INVALID:
+        message = " ".join(rec["error"]["message"].split())
+        message = message.removeprefix(f"{rec['file']}: ")
+        return f"{name}: invalid: {message}"
+    frames = rec["frames_read"] if rec["frames_read"] == rec["frames"] else \
+        f"{rec['frames_read']} of {rec['frames']}"
+    lines = [f"{name}: {rec['verdict']} ({frames} frames, {rec['points']} points, "
+             f"{rec['analog_channels']} analog channels, {rec['seconds']:.3f} s)"]
+    serious = [d for d in rec["diagnostics"] if d["severity"] in ("warn", "error")]
+    lines += [f"    {d['severity'].upper():5} {d['code']}: {' '.join(d['message'].split())}"
+              for d in serious[:10]]
+    if len(serious) > 10:
+        lines.append(f"    ... {len(serious) - 10} more (use --json)")
+    return "\n".join(lines)

@@ -1,0 +1,373 @@
+"""Export a C3D file to CSV, Parquet or NPZ, chunk by chunk (an edge module).
+
+Streams ``iter_chunks``: peak memory is one decoded chunk (about 8 MB) plus the writer's
+buffers, whatever the file size. pyarrow is imported only by the Parquet writer. Layout:
+
+* points: one row per frame -- ``frame`` (capture frame number, ``first_frame + i``),
+  ``time`` (seconds from the first stored frame, ``i / POINT:RATE``), then
+  ``LABEL_x``, ``LABEL_y``, ``LABEL_z`` per point (float32, NaN where the point is invalid);
+* analogs: one row per analog sample -- ``sample`` (index from the first stored sample),
+  ``frame``, ``time`` (``sample / analog_rate``), then one column per channel (calibrated);
+* metadata (source, rates, units, labels, every parameter, diagnostics) as one JSON object.
+
+Where they go: CSV writes ``OUT`` (points), ``OUT-stem.analogs.csv`` and the metadata
+sidecar ``OUT-stem.meta.json``; Parquet writes ``OUT`` and ``OUT-stem.analogs.parquet``,
+each with the metadata under the schema metadata key ``c3dlazy``; NPZ writes one archive
+with ``frame``, ``time``, ``points`` (frames, points, 3), ``point_labels``,
+``analog_sample``, ``analog_time``, ``analogs`` (samples, channels), ``analog_labels`` and
+``metadata`` (the JSON text). Column names are the labels, stripped; an empty label becomes
+``POINT<n>``/``ANALOG<n>`` and a repeated one gets ``_2``, ``_3``...
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import tempfile
+import zipfile
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import C3DError
+from .file import C3DFile
+from .verdict import frames_per_chunk, jsonable
+
+__all__ = ["FORMATS", "ExportPlan", "SelectionError", "export", "plan", "select_labels",
+           "unique_names"]
+
+FORMATS = ("csv", "parquet", "npz")
+AXES = ("x", "y", "z")
+
+
+class SelectionError(ValueError):
+    """A requested label is not in the file (a caller's argument, not file content)."""
+
+
+def unique_names(labels: Sequence[str], prefix: str) -> list[str]:
+    """Column-safe names: stripped labels, ``PREFIX<n>`` for empty ones, ``_2``... for repeats."""
+    seen: dict[str, int] = {}
+    names = []
+    for i, label in enumerate(labels):
+        base = label.strip() or f"{prefix}{i + 1}"
+        n = seen.get(base, 0) + 1
+        seen[base] = n
+        names.append(base if n == 1 else f"{base}_{n}")
+    return names
+
+
+def select_labels(labels: Sequence[str], wanted: Sequence[str] | None, kind: str) -> list[int]:
+    """Indices of ``wanted`` labels (exact after stripping, else case-insensitive) in order;
+    all when ``wanted`` is None. Raises :class:`SelectionError` naming a missing label."""
+    if wanted is None:
+        return list(range(len(labels)))
+    stripped = [s.strip() for s in labels]
+    names = unique_names(labels, kind.upper())
+    upper = [s.upper() for s in stripped]
+    out = []
+    for w in wanted:
+        key = w.strip()
+        if key in stripped:
+            out.append(stripped.index(key))
+        elif key in names:
+            out.append(names.index(key))
+        elif key.upper() in upper:
+            out.append(upper.index(key.upper()))
+        else:
+            shown = ", ".join(names[:12]) + (" ..." if len(names) > 12 else "")
+            raise SelectionError(f"no {kind} labelled {w!r} (labels: {shown or 'none'})")
+    return out
+
+
+@dataclass(frozen=True)
+class ExportPlan:
+    """What to export: frames ``[start, stop)`` and the chosen points and channels."""
+
+    start: int
+    stop: int | None           # None: to the end (a stream that states no frame count)
+    points: list[int]
+    point_names: list[str]
+    analogs: list[int]
+    analog_names: list[str]
+
+
+def plan(f: C3DFile, frames: tuple[int | None, int | None] = (None, None),
+         points: Sequence[str] | None = None,
+         analogs: Sequence[str] | None = None) -> ExportPlan:
+    """Resolve frame range and labels. With neither ``points`` nor ``analogs`` given, every
+    point and channel; with one or both given, only those named."""
+    if points is not None or analogs is not None:
+        points, analogs = points or [], analogs or []
+    pi = select_labels(f.point_labels, points, "point")
+    ai = select_labels(f.analog_labels, analogs, "analog")
+    pnames = unique_names(f.point_labels, "POINT")
+    anames = unique_names(f.analog_labels, "ANALOG")
+    F = f.frame_count
+    start = min(frames[0] or 0, F)
+    stop = F if frames[1] is None else min(frames[1], F)
+    return ExportPlan(start, max(start, stop), pi, [pnames[i] for i in pi], ai,
+                      [anames[i] for i in ai])
+
+
+@dataclass
+class Piece:
+    """Frames ``[start, stop)`` of the selection: points (n, p, 3), analogs (n*S, a)."""
+
+    start: int
+    stop: int
+    points: np.ndarray
+    analogs: np.ndarray
+
+
+def pieces(f: C3DFile, p: ExportPlan, chunk_frames: int | None = None) -> Iterator[Piece]:
+    """The selection, decoded chunk by chunk in order (frames before ``start`` are decoded
+    and skipped: a stream can only be read forward)."""
+    S = f.analog_samples_per_frame if f.analog_channel_count else 0
+    for ch in f.iter_chunks(frames=chunk_frames or frames_per_chunk(f)):
+        lo, hi = max(ch.start, p.start), ch.stop if p.stop is None else min(ch.stop, p.stop)
+        if hi > lo:
+            a, b = lo - ch.start, hi - ch.start
+            yield Piece(lo, hi, ch.points[a:b][:, p.points], ch.analogs[a * S:b * S][:, p.analogs])
+        if p.stop is not None and ch.stop >= p.stop:
+            return
+
+
+def metadata(f: C3DFile, p: ExportPlan) -> dict[str, Any]:
+    """The file-level metadata of an export (JSON-ready)."""
+    params = {}
+    for key, param in f.parameters.items():
+        try:
+            value = jsonable(param.value)
+        except C3DError as exc:
+            value = f"<{exc.code}>"
+        params[key] = {"type": param.type, "dims": list(param.dims), "value": value,
+                       "description": param.description}
+    units, pdesc, adesc = f.analog_units, f.point_descriptions, f.analog_descriptions
+    return jsonable({
+        "exported_by": "c3dlazy", "source": f.name, "processor": f.processor,
+        "storage": f.storage, "mode": f.mode, "first_frame": f.first_frame,
+        "frame_count": f.frame_count, "frames": {"start": p.start, "stop": p.stop},
+        "point_rate": f.point_rate, "analog_rate": f.analog_rate,
+        "analog_samples_per_frame": f.analog_samples_per_frame, "point_units": f.point_units,
+        "points": [{"label": f.point_labels[i], "column": n, "description": pdesc[i]}
+                   for i, n in zip(p.points, p.point_names, strict=True)],
+        "analogs": [{"label": f.analog_labels[i], "column": n, "unit": units[i],
+                     "description": adesc[i]}
+                    for i, n in zip(p.analogs, p.analog_names, strict=True)],
+        "parameters": params,
+        "diagnostics": [d.as_dict() for d in f.diagnostics],
+    })
+
+
+# --------------------------------------------------------------------------- tables
+def point_columns(p: ExportPlan) -> list[str]:
+    return ["frame", "time"] + [f"{n}_{a}" for n in p.point_names for a in AXES]
+
+
+def analog_columns(p: ExportPlan) -> list[str]:
+    return ["sample", "frame", "time", *p.analog_names]
+
+
+def point_table(f: C3DFile, piece: Piece) -> list[np.ndarray]:
+    i = np.arange(piece.start, piece.stop, dtype=np.int64)
+    xyz = piece.points.reshape(len(i), -1)
+    return [i + f.first_frame, i / f.point_rate, *(xyz[:, k] for k in range(xyz.shape[1]))]
+
+
+def analog_table(f: C3DFile, piece: Piece) -> list[np.ndarray]:
+    S = f.analog_samples_per_frame
+    s = np.arange(piece.start * S, piece.stop * S, dtype=np.int64)
+    return [s, s // S + f.first_frame, s / f.analog_rate,
+            *(piece.analogs[:, k] for k in range(piece.analogs.shape[1]))]
+
+
+# --------------------------------------------------------------------------- writers
+class CSVTable:
+    """Rows of ``%.9g`` floats (float32 round-trips exactly), integers as integers."""
+
+    ROWS = 4096
+
+    def __init__(self, path: Path, columns: list[str], ints: int) -> None:
+        self.fh = open(path, "w", newline="")     # noqa: SIM115 - closed by close()
+        csv.writer(self.fh, lineterminator="\n").writerow(columns)
+        fmts = ["%d"] * ints + ["%.12g"] + ["%.9g"] * (len(columns) - ints - 1)
+        self.row = ",".join(fmts)
+
+    def write(self, cols: list[np.ndarray]) -> None:
+        table = np.column_stack([c.astype(np.float64) for c in cols]) if cols else None
+        if table is None or not len(table):
+            return
+        for lo in range(0, len(table), self.ROWS):
+            block = table[lo:lo + self.ROWS].tolist()
+            self.fh.write("\n".join(self.row % tuple(r) for r in block))
+            self.fh.write("\n")
+
+    def close(self) -> None:
+        self.fh.close()
+
+
+class ParquetTable:
+    def __init__(self, path: Path, columns: list[str], ints: int, meta: str) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+        self.pa = pa
+        types = [pa.int64()] * ints + [pa.float64()] + [pa.float32()] * (len(columns) - ints - 1)
+        self.schema = pa.schema(list(zip(columns, types, strict=True)),
+                                metadata={b"c3dlazy": meta.encode()})
+        self.writer = pq.ParquetWriter(str(path), self.schema)
+
+    def write(self, cols: list[np.ndarray]) -> None:
+        arrays = [self.pa.array(np.ascontiguousarray(c), type=t)
+                  for c, t in zip(cols, self.schema.types, strict=True)]
+        self.writer.write_table(self.pa.Table.from_arrays(arrays, schema=self.schema))
+
+    def close(self) -> None:
+        self.writer.close()
+
+
+class NPZArchive:
+    """Arrays appended chunk by chunk to spool files, zipped as ``.npy`` entries on close
+    (the row count of a stream is known only at its end)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.tmp = tempfile.TemporaryDirectory(prefix=".c3dlazy-npz-", dir=path.parent)
+        self.spools: dict[str, tuple[Any, np.dtype, tuple[int, ...], int]] = {}
+
+    def append(self, name: str, a: np.ndarray) -> None:
+        a = np.ascontiguousarray(a)
+        if name not in self.spools:
+            fh = open(os.path.join(self.tmp.name, name), "wb")   # noqa: SIM115
+            self.spools[name] = (fh, a.dtype, a.shape[1:], 0)
+        fh, dtype, tail, rows = self.spools[name]
+        fh.write(a.tobytes())
+        self.spools[name] = (fh, dtype, tail, rows + len(a))
+
+    def declare(self, name: str, dtype: Any, tail: tuple[int, ...]) -> None:
+        """An entry that may get no rows (an empty selection still has its shape)."""
+        if name not in self.spools:
+            self.append(name, np.zeros((0, *tail), dtype=dtype))
+
+    def close(self, extra: dict[str, np.ndarray]) -> None:
+        try:
+            with zipfile.ZipFile(self.path, "w", zipfile.ZIP_STORED, allowZip64=True) as zf:
+                for name, (fh, dtype, tail, rows) in self.spools.items():
+                    fh.close()
+                    with zf.open(f"{name}.npy", "w", force_zip64=True) as out, \
+                            open(fh.name, "rb") as src:
+                        header = {"descr": np.lib.format.dtype_to_descr(dtype),
+                                  "fortran_order": False, "shape": (rows, *tail)}
+                        np.lib.format.write_array_header_2_0(out, header)
+                        shutil.copyfileobj(src, out, 1 << 20)
+                for name, value in extra.items():
+                    with zf.open(f"{name}.npy", "w") as out:
+                        np.lib.format.write_array(out, value, allow_pickle=False)
+        finally:
+            self.abort()
+
+    def abort(self) -> None:
+        """Close and delete the spool files."""
+        for fh, *_ in self.spools.values():
+            fh.close()
+        self.tmp.cleanup()
+
+
+def outputs(out: Path, to: str) -> dict[str, Path]:
+    """The paths an export writes (see the module docstring)."""
+    if to == "npz":
+        return {"archive": out}
+    res = {"points": out, "analogs": out.with_name(f"{out.stem}.analogs{out.suffix}")}
+    if to == "csv":
+        res["metadata"] = out.with_name(f"{out.stem}.meta.json")
+    return res
+
+
+def export(f: C3DFile, out: str | os.PathLike[str], *, to: str | None = None,
+           frames: tuple[int | None, int | None] = (None, None),
+           points: Sequence[str] | None = None, analogs: Sequence[str] | None = None,
+           progress: Callable[[int, int], None] | None = None,
+           chunk_frames: int | None = None) -> list[Path]:
+    """Write the selection of ``f`` to ``out`` as ``to`` (default: from the suffix); return the
+    paths written. ``ValueError`` for a bad format or a label that is not in the file;
+    :class:`C3DError` for file content (strict mode, or a stream that ends early in strict)."""
+    out = Path(out)
+    to = to or out.suffix.lstrip(".").lower()
+    if to not in FORMATS:
+        raise ValueError(f"format must be one of {', '.join(FORMATS)}, not {to!r}")
+    p = plan(f, frames, points, analogs)
+    meta = metadata(f, p)
+    total = (p.stop if p.stop is not None else f.frame_count) - p.start
+    if to == "npz":
+        return [_export_npz(f, p, out, meta, total, progress, chunk_frames)]
+    return _export_tables(f, p, out, to, meta, total, progress, chunk_frames)
+
+
+def _export_tables(f: C3DFile, p: ExportPlan, out: Path, to: str, meta: dict[str, Any],
+                   total: int, progress: Callable[[int, int], None] | None,
+                   chunk_frames: int | None) -> list[Path]:
+    paths = outputs(out, to)
+    text = json.dumps(meta)
+    want_points = bool(p.points) or not p.analogs
+    want_analogs = bool(p.analogs)
+
+    def table(path: Path, columns: list[str], ints: int) -> CSVTable | ParquetTable:
+        return CSVTable(path, columns, ints) if to == "csv" else \
+            ParquetTable(path, columns, ints, text)
+
+    pt = table(paths["points"], point_columns(p), 1) if want_points else None
+    at = table(paths["analogs"], analog_columns(p), 2) if want_analogs else None
+    try:
+        for piece in pieces(f, p, chunk_frames):
+            if pt is not None:
+                pt.write(point_table(f, piece))
+            if at is not None:
+                at.write(analog_table(f, piece))
+            if progress is not None:
+                progress(piece.stop - p.start, total)
+    finally:
+        for t in (pt, at):
+            if t is not None:
+                t.close()
+    written = [paths["points"]] if pt is not None else []
+    written += [paths["analogs"]] if at is not None else []
+    if to == "csv":
+        paths["metadata"].write_text(json.dumps(meta, indent=1))
+        written.append(paths["metadata"])
+    return written
+
+
+def _export_npz(f: C3DFile, p: ExportPlan, out: Path, meta: dict[str, Any], total: int,
+                progress: Callable[[int, int], None] | None, chunk_frames: int | None) -> Path:
+    archive = NPZArchive(out)
+    extra = {"point_labels": np.array(p.point_names, dtype=str),
+             "analog_labels": np.array(p.analog_names, dtype=str),
+             "metadata": np.array(json.dumps(meta))}
+    try:
+        for name, dtype, tail in (("frame", np.int64, ()), ("time", np.float64, ()),
+                                  ("points", np.float32, (len(p.points), 3)),
+                                  ("analog_sample", np.int64, ()),
+                                  ("analog_time", np.float64, ()),
+                                  ("analogs", np.float32, (len(p.analogs),))):
+            archive.declare(name, dtype, tail)
+        for piece in pieces(f, p, chunk_frames):
+            cols = point_table(f, piece)
+            archive.append("frame", cols[0])
+            archive.append("time", cols[1])
+            archive.append("points", piece.points)
+            if p.analogs:
+                s = analog_table(f, piece)
+                archive.append("analog_sample", s[0])
+                archive.append("analog_time", s[2])
+                archive.append("analogs", piece.analogs)
+            if progress is not None:
+                progress(piece.stop - p.start, total)
+    except BaseException:
+        archive.abort()
+        raise
+    archive.close(extra)
+    return out
