@@ -219,7 +219,8 @@ class ParquetTable:
         types = [pa.int64()] * ints + [pa.float64()] + [pa.float32()] * (len(columns) - ints - 1)
         self.schema = pa.schema(list(zip(columns, types, strict=True)),
                                 metadata={b"c3dlazy": meta.encode()})
-        self.writer = pq.ParquetWriter(str(path), self.schema)
+        # floats rarely repeat: dictionary encoding would be tried and dropped per page
+        self.writer = pq.ParquetWriter(str(path), self.schema, use_dictionary=False)
 
     def write(self, cols: list[np.ndarray]) -> None:
         arrays = [self.pa.array(np.ascontiguousarray(c), type=t)
