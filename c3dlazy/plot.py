@@ -149,9 +149,10 @@ def _draw(ax: Any, t: np.ndarray, env: Envelope, cols: list[int], names: list[st
         if env.one_sample_per_column:
             ax.plot(t, env.lo[:, c], lw=0.8, label=name)
         else:
-            line = ax.plot(t, (env.lo[:, c] + env.hi[:, c]) / 2, lw=0.3, label=name)[0]
-            ax.fill_between(t, env.lo[:, c], env.hi[:, c], color=line.get_color(), alpha=0.5,
-                            lw=0)
+            # through each column's minimum and maximum in turn: a thin envelope reads as a
+            # line, a wide one as a band, and no extreme is lost between pixels
+            y = np.column_stack([env.lo[:, c], env.hi[:, c]]).ravel()
+            ax.plot(np.repeat(t, 2), y, lw=0.8, label=name)
     if names:
         ax.legend(loc="upper right", fontsize="x-small", ncol=min(4, len(names)))
     ax.margins(x=0)

@@ -200,6 +200,19 @@ def test_permission_denied_is_one_line(tmp_path) -> None:
     proc = run("validate", "--json", locked, prefix=prefix)
     (rec,) = records(proc.out)
     assert proc.returncode == 2 and rec["error"]["code"] == "PERMISSION_DENIED"
+    tree = tmp_path / "tree"
+    (tree / "closed").mkdir(parents=True)
+    shutil.copy(SAMPLE_PATH, tree / "open.c3d")
+    shutil.copy(SAMPLE_PATH, tree / "closed" / "hidden.c3d")
+    (tree / "closed").chmod(0)
+    try:
+        proc = run("validate", "--json", tree, prefix=prefix)
+    finally:
+        (tree / "closed").chmod(0o755)
+    by_file = {r["file"]: r for r in records(proc.out)}
+    assert proc.returncode == 2 and len(by_file) == 2
+    assert by_file[str(tree / "open.c3d")]["verdict"] == "valid"
+    assert by_file[str(tree / "closed")]["error"]["code"] == "PERMISSION_DENIED"
 
 
 @requires_corpus
@@ -274,6 +287,13 @@ def test_progress_bar_only_on_a_terminal() -> None:
     assert status == 0 and err == "" and len(records(out)) == 2
     proc = run("validate", SAMPLE_PATH, SAMPLE_PATH)        # stderr is a pipe: quiet
     assert proc.err == ""
+
+
+def test_export_progress_on_a_terminal(tmp_path) -> None:
+    status, out, err = _with_pty_stderr("export", str(SAMPLE_PATH), "-o",
+                                        str(tmp_path / "p.npz"))
+    assert status == 0 and "200/200 frames" in err
+    assert run("export", SAMPLE_PATH, "-o", tmp_path / "q.npz").err == ""
 
 
 def test_script_is_next_to_this_interpreter_or_on_path() -> None:

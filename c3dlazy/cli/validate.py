@@ -57,21 +57,37 @@ def add_parser(sub: Any) -> None:
 
 def expand(paths: list[str], mode: str) -> Iterator[str | Record]:
     """Each input path, a directory's ``*.c3d`` files in sorted order, or the record of a
-    directory that holds none."""
+    directory that holds none or cannot be listed."""
     for path in paths:
         if path == STDIN or not os.path.isdir(path):
             yield path
             continue
         found = False
-        for root, dirs, files in os.walk(path):
+        unreadable: list[OSError] = []
+        for root, dirs, files in os.walk(path, onerror=unreadable.append):
             dirs.sort()
+            yield from _unlisted(unreadable, mode)
             for name in sorted(files):
                 if name.lower().endswith(".c3d"):
                     found = True
                     yield os.path.join(root, name)
-        if not found:
+        if unreadable:
+            yield from _unlisted(unreadable, mode)
+        elif not found:
             yield verdict.invalid_record(path, mode, "NO_C3D_FILES",
                                          f"{path}: no *.c3d file in this directory")
+
+
+def _unlisted(errors: list[OSError], mode: str) -> Iterator[Record]:
+    """Records for the directories that could not be listed (and empties ``errors``)."""
+    while errors:
+        exc = errors.pop(0)
+        where = str(exc.filename)
+        yield verdict.invalid_record(where, mode, _OS_CODE.get(type(exc), "OPEN_FAILED"),
+                                     f"{where}: cannot list: {exc.strerror or exc}")
+
+
+_OS_CODE = {PermissionError: "PERMISSION_DENIED", FileNotFoundError: "NOT_FOUND"}
 
 
 def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:

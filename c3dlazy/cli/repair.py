@@ -1,0 +1,75 @@
+"""``c3dlazy repair IN OUT [--processor intel|dec|mips]``: lenient read, clean re-encode.
+
+Calls :func:`c3dlazy.repair` and prints each fix it reports. OUT is written next to itself
+under a temporary name and renamed into place only when the repair succeeded, so a failed
+repair never leaves a half-written OUT (nor clobbers IN when they are the same file).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import c3dlazy
+
+from .common import STDIN, CommandError, input_source, reason_of, sample_path
+
+PROCESSORS = ("intel", "dec", "mips")
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser(
+        "repair", help="rewrite a damaged or inconsistent file cleanly; print each fix",
+        description="Reads IN leniently and writes OUT with the writer: OUT opens in strict "
+                    "mode with no warn/error diagnostics and decodes to the same data as IN "
+                    "read leniently. Prints each fix (the diagnostics the re-encode resolves).")
+    p.add_argument("file", nargs="?", metavar="IN", help="C3D file, - for standard input")
+    p.add_argument("output", metavar="OUT", help="path of the repaired file")
+    p.add_argument("--sample", action="store_true", help="use the shipped sample as IN")
+    p.add_argument("--processor", choices=PROCESSORS,
+                   help="processor format of OUT (default: that of IN)")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    path = str(sample_path()) if args.sample else args.file
+    if not path:
+        parser.error("give IN (- for standard input) or --sample")
+    repair = getattr(c3dlazy, "repair", None)
+    if not callable(repair):
+        raise CommandError(path, "this c3dlazy has no repair() (the writer's repair module)")
+    out = Path(args.output)
+    if out.is_dir():
+        raise CommandError(str(out), "is a directory")
+    source, handle = input_source(path)
+    tmp_name = ""
+    try:
+        try:
+            fd, tmp_name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp",
+                                            dir=out.parent)
+        except OSError as exc:
+            raise CommandError(str(out), f"cannot write there: {reason_of(exc)}") from None
+        os.close(fd)
+        report = repair(source, tmp_name, processor=args.processor)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp_name, 0o666 & ~umask)        # mkstemp made it private
+        os.replace(tmp_name, out)
+        tmp_name = ""
+    finally:
+        if handle is not None:
+            handle.close()
+        if tmp_name:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp_name)
+    for fix in report.fixes:
+        print(f"fixed  {fix.code:<28} {fix.where}: {' '.join(fix.message.split())}")
+    name = "<stdin>" if path == STDIN else path
+    print(f"{name} -> {out}: {report.frames} frames, {report.points} points, "
+          f"{report.analog_channels} analog channels ({report.processor} / {report.storage}); "
+          f"{len(report.fixes)} fix{'es' if len(report.fixes) != 1 else ''}")
+    return 0
