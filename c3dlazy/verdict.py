@@ -135,8 +135,8 @@ def invalid_record(file: str, mode: str, code: str, message: str,
     return validation_record(file, mode, None, 0, error_record(code, message), seconds)
 
 
-#: decoded bytes per frame: points (xyz float32 + residual float32 + camera byte), analogs
 def _decoded_frame_bytes(f: Any) -> int:
+    """Decoded bytes per frame: points (xyz + residual float32, camera byte), analogs."""
     return 17 * f.point_count + 4 * f.analog_channel_count * max(1, f.analog_samples_per_frame)
 
 

@@ -50,8 +50,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("c3dlazy: interrupted", file=sys.stderr)
         return 130
-    except (OSError, Exception) as exc:    # C3DError included: one line, never a traceback
-        if os.environ.get("C3DLAZY_TRACEBACK"):
+    except Exception as exc:     # C3DError, OSError, a bug: one line, never a traceback
+        if os.environ.get("C3DLAZY_TRACEBACK"):      # for debugging c3dlazy itself
             raise
         where = getattr(exc, "filename", None) or _input_name(args, name)
         return _fail(str(where), reason_of(exc))
