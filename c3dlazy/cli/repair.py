@@ -1,6 +1,8 @@
 """``c3dlazy repair IN OUT [--processor intel|dec|mips]``: lenient read, clean re-encode.
 
-Calls :func:`c3dlazy.repair` and prints each fix it reports. OUT is written next to itself
+Calls :func:`c3dlazy.repair` and prints each fix it reports. Repair needs random access, so
+standard input (or a pipe) is first copied to a temporary file, chunk by chunk. OUT is
+written next to itself
 under a temporary name and renamed into place only when the repair succeeded, so a failed
 repair never leaves a half-written OUT (nor clobbers IN when they are the same file).
 """
@@ -10,6 +12,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import shutil
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -46,8 +49,11 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     if out.is_dir():
         raise CommandError(str(out), "is a directory")
     source, handle = input_source(path)
-    tmp_name = ""
+    tmp_name = spool = ""
     try:
+        if handle is not None or path == STDIN:
+            spool = _spool(source, out.parent)
+            source = spool
         try:
             fd, tmp_name = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp",
                                             dir=out.parent)
@@ -63,9 +69,10 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     finally:
         if handle is not None:
             handle.close()
-        if tmp_name:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp_name)
+        for leftover in (tmp_name, spool):
+            if leftover:
+                with contextlib.suppress(OSError):
+                    os.unlink(leftover)
     for fix in report.fixes:
         print(f"fixed  {fix.code:<28} {fix.where}: {' '.join(fix.message.split())}")
     name = "<stdin>" if path == STDIN else path
@@ -73,3 +80,15 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
           f"{report.analog_channels} analog channels ({report.processor} / {report.storage}); "
           f"{len(report.fixes)} fix{'es' if len(report.fixes) != 1 else ''}")
     return 0
+
+
+def _spool(stream: Any, where: Path) -> str:
+    """Copy a forward-only stream to a temporary file (1 MiB at a time); return its path."""
+    try:
+        fd, name = tempfile.mkstemp(prefix=".c3dlazy-stdin.", suffix=".c3d",
+                                    dir=where if where.is_dir() else None)
+    except OSError as exc:
+        raise CommandError(str(where), f"cannot spool standard input: {reason_of(exc)}") from None
+    with os.fdopen(fd, "wb") as fh:
+        shutil.copyfileobj(stream, fh, 1 << 20)
+    return name
