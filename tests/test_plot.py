@@ -123,3 +123,15 @@ def test_plot_of_a_capture_over_1_gb_in_bounded_memory(tmp_path) -> None:
         assert used - idle < 150, (idle, used)
     finally:
         big.unlink(missing_ok=True)
+
+
+def test_without_matplotlib_plot_says_so_and_the_rest_works(tmp_path) -> None:
+    fake = tmp_path / "fake" / "matplotlib"
+    fake.mkdir(parents=True)
+    (fake / "__init__.py").write_text(
+        "raise ModuleNotFoundError(\"No module named 'matplotlib'\", name='matplotlib')\n")
+    env = {"PYTHONPATH": str(fake.parent)}
+    proc = run("plot", SAMPLE_PATH, "-o", tmp_path / "x.png", env=env)
+    one_line_error(proc, str(SAMPLE_PATH), "plot needs matplotlib")
+    assert not (tmp_path / "x.png").exists()
+    assert run("info", SAMPLE_PATH, env=env).returncode == 0

@@ -7,6 +7,7 @@ import argparse
 from typing import Any
 
 from .. import export as exporter
+from .. import plot as plotter
 from .common import (
     CommandError,
     Progress,
@@ -50,12 +51,6 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     path = one_input(args, parser)
     if not args.output.lower().endswith((".png", ".svg")):
         parser.error("OUT must end in .png or .svg")
-    try:
-        import matplotlib  # noqa: F401  - the [plot] extra; imported here, only when drawing
-
-        from .. import plot as plotter
-    except ImportError:
-        raise CommandError(path, "plot needs matplotlib: pip install 'c3dlazy[plot]'") from None
     bar = Progress("frames")
     with open_input(path, strict=args.strict) as f:
         try:
@@ -64,6 +59,11 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
                                progress=bar.update)
         except exporter.SelectionError as exc:
             raise CommandError(path, str(exc)) from None
+        except ImportError as exc:          # matplotlib, imported by c3dlazy.plot.render
+            if not (exc.name or "").startswith("matplotlib"):
+                raise
+            raise CommandError(path, "plot needs matplotlib: pip install 'c3dlazy[plot]'") \
+                from None
     bar.close()
     print(out)
     return 0
