@@ -24,9 +24,11 @@ Rows read differently from C3D-FORMAT.md 9.2 (and why):
 * row 30 -- reserved operands are tested in the frame data (NaN + report, both modes); a
   parameter value decodes to NaN and its consumer judges it (e.g. ``SCALE_INVALID``).
   Why: parameter values are decoded lazily, not by the walk.
-* rows 32, 33, 35 -- c3dlazy has no EVENT, FORCE_PLATFORM or ROTATION view yet: those
-  parameters are exposed raw; the test shows malformed ones are kept as stored and do not
-  disturb the data in either mode. Why: there is no consumer to warn or clip.
+* rows 32, 33 -- 9.2 says strict *warns*; the derived views (``f.events``,
+  ``f.force_platforms``, c3dlazy/events.py and forceplates.py) raise in strict mode when
+  they are accessed (``EVENT_ARRAYS_MISMATCH``, ``FP_CHANNEL_INVALID``); opening, the data
+  and the raw parameters are unaffected. Lenient clips to the shortest array / marks the
+  plate unusable as 9.2 says. Recorded here as implemented (not this module's code).
 """
 
 from __future__ import annotations
@@ -525,25 +527,40 @@ def row31(mode: str) -> None:
         assert len(f.header.events) == 18
 
 
-def _raw_kept(mode: str, extra: list[bytes], key: str, expect) -> None:
-    with _opens(_base(extra), mode) as f:
-        assert np.asarray(f[key]).tolist() == expect
-        _points_ok(f)
-
-
 def row32(mode: str) -> None:
+    # EVENT:USED 3, 2 labels, a non-finite time
     extra = [group_record("EVENT", 3), int_param("USED", 3, 3),
-             param_record("TIMES", 3, 4, (2, 1), enc_real(0.0) + enc_real(math.inf))]
+             param_record("LABELS", 3, -1, (4, 2), char_data(["A", "B"], 4)),
+             param_record("TIMES", 3, 4, (2, 3), b"".join(
+                 enc_real(v) for v in (0.0, 0.01, 0.0, math.inf, 0.0, 0.02)))]
     with _opens(_base(extra), mode) as f:
-        assert f["EVENT:USED"] == 3 and f.parameters["EVENT:TIMES"].dims == (2, 1)
-        _points_ok(f)
+        _points_ok(f)                               # opening and the data are unaffected
+        assert f.parameters["EVENT:TIMES"].dims == (2, 3)
+        if mode == "strict":
+            with pytest.raises(c3dlazy.C3DError) as e:
+                f.events                            # noqa: B018
+            assert e.value.code == "EVENT_ARRAYS_MISMATCH"
+        else:
+            ev = f.events
+            assert [e.label for e in ev] == ["A", "B"]               # clipped to the shortest
+            assert math.isnan(ev[1].time)
+            assert {"EVENT_ARRAYS_MISMATCH", "EVENT_TIME_INVALID"} <= set(_codes(f))
 
 
 def row33(mode: str) -> None:
     extra = [group_record("FORCE_PLATFORM", 3), int_param("USED", 3, 1),
+             param_record("TYPE", 3, 2, (1,), enc_i16(2)),
              param_record("CHANNEL", 3, 2, (6, 1), b"".join(enc_i16(c) for c in
-                                                            (1, 2, 99, 4, -3, 6)))]
-    _raw_kept(mode, extra, "FORCE_PLATFORM:CHANNEL", [[1], [2], [99], [4], [-3], [6]])
+                                                            (1, 2, 99, 4, 5, 6)))]
+    with _opens(_base(extra), mode) as f:
+        _points_ok(f)
+        if mode == "strict":
+            with pytest.raises(c3dlazy.C3DError) as e:
+                f.force_platforms                   # noqa: B018
+            assert e.value.code == "FP_CHANNEL_INVALID"
+        else:
+            assert [p.usable for p in f.force_platforms] == [False]   # marked unusable
+            assert "FP_CHANNEL_INVALID" in _codes(f)
 
 
 def row34(mode: str) -> None:
@@ -556,11 +573,20 @@ def row34(mode: str) -> None:
 
 
 def row35(mode: str) -> None:
-    extra = [group_record("ROTATION", 3), int_param("USED", 3, 2),
-             int_param("DATA_START", 3, 9999)]
-    with _opens(_base(extra), mode) as f:
-        assert f["ROTATION:DATA_START"] == 9999
-        _points_ok(f)
+    # (a) ROTATION:DATA_START 1 (the header block); (b) a section past the end of the file
+    for ds, code, shape in ((1, "ROTATION_INVALID", (N, 0, 4, 4)),
+                            (9, "ROTATION_TRUNCATED", (0, 1, 4, 4))):
+        extra = [group_record("ROTATION", 3), int_param("USED", 3, 1),
+                 int_param("DATA_START", 3, ds), int_param("RATIO", 3, 1)]
+        with _opens(_base(extra), mode) as f:
+            _points_ok(f)
+            if mode == "strict":
+                with pytest.raises(c3dlazy.C3DError) as e:
+                    f.rotations                     # noqa: B018
+                assert e.value.code == code
+            else:
+                assert f.rotations.shape == shape   # section ignored / clipped
+                assert code in _codes(f)
 
 
 def row36(mode: str) -> None:
