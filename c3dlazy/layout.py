@@ -623,7 +623,7 @@ def _report_trailing(c: _Ctx, end: int) -> None:
         return
     padded_end = -(-end // BLOCK) * BLOCK
     pad = min(size, padded_end) - end
-    beyond = size - max(end, padded_end)
+    beyond = max(0, size - max(end, padded_end))   # none when the file ends inside the padding
     nonzero = 0
     if pad and c.peek is not None:
         tail = c.peek(end, pad)
