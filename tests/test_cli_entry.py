@@ -293,6 +293,7 @@ def test_export_progress_on_a_terminal(tmp_path) -> None:
     status, out, err = _with_pty_stderr("export", str(SAMPLE_PATH), "-o",
                                         str(tmp_path / "p.npz"))
     assert status == 0 and "200/200 frames" in err
+    assert out.strip() == str(tmp_path / "p.npz")
     assert run("export", SAMPLE_PATH, "-o", tmp_path / "q.npz").err == ""
 
 
