@@ -36,9 +36,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); return the exit status."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = argparse.Namespace()
     name = "c3dlazy"
     try:
+        args = parser.parse_args(argv)       # --help into a closed pipe is handled below too
         status: int = args.run(args, parser)
         sys.stdout.flush()
         return status
