@@ -168,6 +168,7 @@ class FrameFeed:
         data = self._take(n * self._fb)
         chunk = self._file._chunk(self._lo, self._file._reader.records_from_bytes(data, n))
         self._lo += n
+        self._file._stream_frames = self._lo
         return chunk
 
     # -- the end -----------------------------------------------------------------------
@@ -225,6 +226,8 @@ class FrameFeed:
             tail.release()
         if self._open_ended:
             self._end_of_stream()
+        elif total < self._F:         # (lenient) the frames present, as for a file
+            self._file._count_from_stream(total, "end of stream (truncated)")
         self._pend = bytearray()
         return out
 

@@ -39,7 +39,7 @@ from .feed import FrameFeed, chunk_frames
 from .forceplates import ForcePlatform, force_platforms
 from .header import BLOCK, Header, read_header
 from .layout import FrameLayout, resolve_layout
-from .limits import Limits
+from .limits import READ_EXPANSION, Limits
 from .parameters import Group, Parameter, ParameterIndex, walk_records
 from .pointtypes import MarkerView, PointTypes, read_point_types
 from .rotations import Rotations, read_rotations
@@ -149,6 +149,7 @@ class C3DFile:
         self._flags_checked = False
         self._pass_stats: FlagStats | None = None
         self._calibration: AnalogCalibration | None = None
+        self._stream_frames = 0     # frames a stream has delivered (its count is a claim)
         # a stream moves on: keep block 1 while it is still buffered
         self._head = source.read(0, BLOCK, "header") if source.kind == "stream" else None
 
@@ -285,10 +286,18 @@ class C3DFile:
 
         With the default ``Limits.max_read_bytes=None`` it scales with the bytes of
         the data section that exist, so ``np.asarray(f.points)`` of any complete file
-        works; for a non-seekable stream (size unknown) it is ``read_bytes_base``.
+        works. A stream's count is a claim until its frames arrive: its cap is a fixed
+        budget (``read_bytes_base``, at most ``max_chunk_bytes``) plus ``READ_EXPANSION``
+        x the frame bytes that came so far.
         """
         lay = self.layout
-        if lay.file_size is None or self._source.kind == "stream":
+        if self._source.kind == "stream":
+            lim = self.limits
+            if lim.max_read_bytes is not None:
+                return lim.max_read_bytes
+            return min(lim.read_bytes_base, lim.max_chunk_bytes) + \
+                READ_EXPANSION * self._stream_frames * lay.frame_bytes
+        if lay.file_size is None:
             return self.limits.read_cap(None)
         present = 0
         if lay.data_start_block:
@@ -321,10 +330,11 @@ class C3DFile:
                 self._calibration = analog_calibration(self._index, self.layout, self._sink,
                                                        self._engine, sample)
 
-    def _count_from_stream(self, frames: int) -> None:
-        """An open-ended stream has ended: its frame count is now known."""
+    def _count_from_stream(self, frames: int, source: str = "end of stream") -> None:
+        """A stream has ended (open-ended, or truncated in lenient mode): the frames it
+        held are the frame count now, as the size would have said for a file."""
         self.layout = replace(self.layout, frame_count=frames, open_ended=False)
-        self._interp.update(frame_count=frames, frame_count_source="end of stream")
+        self._interp.update(frame_count=frames, frame_count_source=source)
         self._cache.clear()
 
     def _sample_records(self) -> np.ndarray | None:

@@ -530,6 +530,10 @@ def _times(f, p: _Pass) -> None:
     # frames without bytes (no points, no analog) are bounded by a Limit, not by the input
     lim = p.limits or c3dlazy.Limits()
     extra = 8 * getattr(lim, "max_frames_without_data", 0) if f.layout.frame_bytes == 0 else 0
+    if p.forward:
+        # a stream's count is a claim until its frames arrive (strict mode stops at a
+        # truncation and keeps it): its times may use the fixed budget, never more
+        extra = max(extra, min(lim.read_bytes_base, lim.max_chunk_bytes))
 
     def bounded(name, get):
         a = get()
@@ -923,4 +927,9 @@ def replay(path: str | os.PathLike, *, sources: Iterable[str] = SOURCES) -> list
         data = fh.read()
     if name.startswith("params-"):
         return check_params(data)
-    return check(data, sources=sources, time_budget=10.0, memory=True)
+    limits = None
+    if name.startswith("smallwindow-"):
+        # found with the stream/push targets' small parameter window (fuzz/targets.py):
+        # the stream's size is unknown when its layout is resolved
+        limits = c3dlazy.Limits(read_bytes_base=64 * 1024 * 1024, max_parameter_blocks=6)
+    return check(data, sources=sources, time_budget=10.0, memory=True, limits=limits)

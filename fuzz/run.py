@@ -3,7 +3,7 @@
 ``python -m fuzz.run --smoke --seconds 8``
     CI: replay ``fuzz/regressions/`` through the promise checker (every source,
     both modes), then run each target for ``--seconds`` on a small seed set.
-    Fails on any broken promise. About 4 x (seconds + 3) s in total.
+    Fails on any broken promise. About 5 x (seconds + 3) s in total.
 ``python -m fuzz.run --minutes 60``
     Long campaign: the minutes are split over the targets, which run one after
     the other (one libFuzzer process at a time), each with ``-rss_limit_mb`` and
@@ -35,8 +35,9 @@ FUZZ = REPO / "fuzz"
 WORK = FUZZ / "work"
 REGRESSIONS = FUZZ / "regressions"
 DICTIONARY = FUZZ / "dictionary.txt"
-TARGETS = ("full", "stream", "params", "copy")
-SEED_KIND = {"full": "files", "stream": "files", "params": "params", "copy": "files"}
+TARGETS = ("full", "stream", "params", "copy", "push")
+SEED_KIND = {"full": "files", "stream": "files", "params": "params", "copy": "files",
+             "push": "files"}
 ARTIFACT_PREFIXES = ("crash-", "timeout-", "oom-", "leak-", "slow-unit-")
 
 _STAT = re.compile(r"^#(\d+)\s+(\w+)\s+cov: (\d+) ft: (\d+)(?: corp: (\d+)/(\S+))?.*?"

@@ -4,6 +4,10 @@
             full read of :func:`fuzz.promise.check` (header, parameters, labels,
             interpretation, every array, ``iter_chunks``)
 ``stream``  the same from a non-seekable stream (header buffered, frames read forward)
+``push``    the input fed to a ``c3dlazy.PushReader`` in a split fixed per input (one byte
+            at a time, short or long pieces, blocks), then the metadata read from it;
+            equal to the stream backend (chunks, diagnostics, errors) and to the buffer
+            read where the buffer chose the same layout
 ``params``  the parameter walk alone: ``walk_records`` + ``ParameterIndex`` + every
             value (:func:`fuzz.promise.check_params`; byte 0 selects format and mode)
 ``copy``    lenient open, ``c3dlazy.copy()`` to a buffer, re-open, compare everything
@@ -15,12 +19,16 @@ custom mutator of :mod:`fuzz.mutate`, which keeps the key, the parameter pointer
 the processor byte valid most of the time so inputs reach the walk, the layout and
 the data decoders. ``--plain`` turns it off.
 
+``full``, ``stream`` and ``push`` also check the allocation bound (tracemalloc peak of
+each pass <= 64 MiB + 4 x input size, issue 9 item 1).
+
 A broken promise raises :class:`fuzz.promise.PromiseBroken` out of the harness,
 which libFuzzer records as a crash (``crash-*`` under ``-artifact_prefix``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 
@@ -36,14 +44,27 @@ from fuzz import copy_promise, mutate, promise
 #: READ_EXPANSION x the data bytes present. Arrays never legitimately need more for inputs of
 #: -max_len bytes, and an overrun shows as LIMIT_READ_BYTES, not as a huge RSS
 LIMITS = c3dlazy.Limits(read_bytes_base=64 * 1024 * 1024)
+#: a stream knows its size when it ends inside the 255-block parameter window (130 KB):
+#: with -max_len inputs that would be always. A small window for two inputs in three lets
+#: the stream and push targets reach the "size unknown" paths (open-ended counts,
+#: truncation found at the end, padding at the end of a stream)
+SMALL_WINDOW = dataclasses.replace(LIMITS, max_parameter_blocks=6)
+
+
+def _stream_limits(data: bytes) -> c3dlazy.Limits:
+    return LIMITS if len(data) % 3 == 0 else SMALL_WINDOW
 
 
 def target_full(data: bytes) -> None:
-    promise.check(data, sources=("bytes", "mmap"), limits=LIMITS)
+    promise.check(data, sources=("bytes", "mmap"), limits=LIMITS, memory=True)
 
 
 def target_stream(data: bytes) -> None:
-    promise.check(data, sources=("stream",), limits=LIMITS)
+    promise.check(data, sources=("stream",), limits=_stream_limits(data), memory=True)
+
+
+def target_push(data: bytes) -> None:
+    promise.check(data, sources=("push",), limits=_stream_limits(data), memory=True)
 
 
 def target_params(data: bytes) -> None:
@@ -55,8 +76,9 @@ def target_copy(data: bytes) -> None:
 
 
 TARGETS = {"full": target_full, "stream": target_stream, "params": target_params,
-           "copy": target_copy}
-STRUCTURED_DEFAULT = {"full": True, "stream": True, "params": False, "copy": True}
+           "copy": target_copy, "push": target_push}
+STRUCTURED_DEFAULT = {"full": True, "stream": True, "params": False, "copy": True,
+                      "push": True}
 
 
 def _custom_mutator(data: bytes, max_size: int, seed: int) -> bytes:

@@ -236,3 +236,108 @@ def test_pread_backend_follows_a_changing_file(tmp_path: Path) -> None:
         assert np.array_equal(f.points[:3], pts[:3])     # what still exists is read
         path.write_bytes(full)                           # restored: readable again
         assert np.array_equal(np.asarray(f.points), pts)
+
+
+# --------------------------------------------------------------------------- issue 9 item 1
+def _amplification():
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("amplification",
+                                                  REPO / "benchmarks" / "amplification.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def issue_example(tmp_path_factory):
+    amp = _amplification()
+    data = amp.build_input()
+    path = tmp_path_factory.mktemp("amp") / "claim.c3d"
+    path.write_bytes(data)
+    return amp, data, str(path)
+
+
+def test_issue_example_is_the_reported_input(issue_example) -> None:
+    """~295 KB, ANALOG:USED 65535 channels, 17 samples per frame, 574 frames declared:
+    a frame would be 4.5 MB, so not one frame is present."""
+    _, data, _ = issue_example
+    assert 290_000 <= len(data) <= 300_000
+    with c3dlazy.open(data, mode="lenient") as f:
+        assert (f.analog_channel_count, f.analog_samples_per_frame) == (65535, 17)
+        assert f.layout.declared_frame_count == 574 and f.frame_count == 0
+        assert f.layout.frame_bytes == 65535 * 17 * 4            # float storage
+    with c3dlazy.open(promise.NonSeekable(data), mode="lenient") as f:
+        assert f.frame_count == 574            # a stream cannot check the claim
+
+
+@pytest.mark.parametrize("backend", ["bytes", "mmap", "pread", "fileobj", "pipe", "push"])
+def test_issue_example_memory_per_backend(issue_example, backend: str) -> None:
+    """Issue 9 item 1: ``iter_chunks(frames=512)`` (the PushReader: 64 KiB feeds) in a fresh
+    process; peak traced allocation and RSS growth <= 64 MiB + 4 x input. Before the fix
+    the pipe peaked at ~1 GB (read_forward allocated 240 declared 4.5 MB frames)."""
+    amp, data, path = issue_example
+    row = amp.run(REPO, backend, path)
+    bound = 64 * MB + 4 * len(data)
+    assert "tracemalloc_peak_mb" in row, row
+    assert row["frames"] == 0 and row["error"] is None
+    assert row["tracemalloc_peak_mb"] * MB <= bound, row
+    assert row["rss_growth_mb"] * MB <= bound, row
+    assert row["seconds"] < 2.0, row
+
+
+def test_issue_example_keeps_the_promise_on_every_source(issue_example) -> None:
+    _, data, _ = issue_example
+    warnings.simplefilter("ignore")
+    outcomes = promise.check(data, sources=promise.SOURCES, memory=True)
+    assert {o.source for o in outcomes} == set(promise.SOURCES)
+    for o in outcomes:
+        assert o.peak_bytes <= promise.MEM_BUDGET + 4 * len(data), o
+
+
+def test_frame_larger_than_the_chunk_budget_is_read_one_at_a_time() -> None:
+    """Chunks are sized in bytes: frames of 64 KiB with a 100 KB budget come one per chunk,
+    and a stream never holds more than about one chunk (not the declared frames)."""
+    P, F = 4096, 40                         # 4096 int16 points: 32 KiB a frame
+    recs = (group("POINT", 1) + param("USED", 1, 2, (), i16(P))
+            + param("FRAMES", 1, 2, (), i16(F)) + param("SCALE", 1, 4, (), real(1.0))
+            + param("RATE", 1, 4, (), real(100.0)))
+    frame = np.arange(4 * P, dtype="<i2")
+    frame[3::4] = 0
+    data = raw_c3d(recs, points=P, last=F, scale=1.0, data=frame.tobytes() * F)
+    lim = c3dlazy.Limits(max_chunk_bytes=100_000)
+    for src in (data, promise.NonSeekable(data, piece=5000)):
+        with c3dlazy.open(src, mode="strict", limits=lim) as f:
+            bounds = [(c.start, c.stop) for c in f.iter_chunks(frames=512)]
+        assert bounds == [(i, i + 3) for i in range(0, 39, 3)] + [(39, 40)]
+    r = c3dlazy.PushReader(mode="strict", limits=lim, chunk_frames=512)
+    sizes = [len(c) for piece in range(0, len(data), 7000)
+             for c in r.feed(data[piece:piece + 7000])] + [len(c) for c in r.close()]
+    assert sizes == [3] * 13 + [1]
+
+
+def test_stream_times_of_a_claimed_count_are_bounded() -> None:
+    """A stream's frame count is a claim until the frames arrive: times and frame numbers of
+    it are capped by a fixed budget plus the frame bytes received (before: the 1 GiB read
+    cap, so 32767 declared frames x 2000 analog samples allocated 524 MB)."""
+    recs = (group("POINT", 1) + param("USED", 1, 2, (), i16(0))
+            + param("FRAMES", 1, 2, (), i16(32767)) + param("SCALE", 1, 4, (), real(-1.0))
+            + param("RATE", 1, 4, (), real(10.0))
+            + group("ANALOG", 2) + param("USED", 2, 2, (), i16(1))
+            + param("RATE", 2, 4, (), real(20000.0)))
+    data = raw_c3d(recs, points=0, analog=2000, samples=2000, last=32767,
+                   data=bytes(200_000))           # past the parameter window
+    warnings.simplefilter("ignore")
+    tracemalloc.start()
+    try:
+        with c3dlazy.open(promise.NonSeekable(data), mode="lenient") as f:
+            assert f.frame_count == 32767 and f.analog_samples_per_frame == 2000
+            with pytest.raises(c3dlazy.LimitExceededError):
+                f.analog_times[:]
+            assert f.point_times[:].shape == (32767,)       # 256 KB: within the budget
+            frames = sum(len(c) for c in f.iter_chunks())
+            assert frames == 200_000 // 8000 and f.frame_count == frames   # the frames held
+            assert f.analog_times[:].shape == (frames * 2000,)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 64 * MB, peak / MB
