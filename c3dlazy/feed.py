@@ -98,10 +98,11 @@ class FrameFeed:
     def _have(self) -> int:
         return len(self._pend) - self._ppos + len(self._mv)
 
-    def _certain(self) -> int:
+    def _certain(self, have: int | None = None) -> int:
         """Whole frames that may be handed out now (none that could still turn out to be
-        block padding when the input ends here)."""
-        have = self._have()
+        block padding when the input ends here); ``have``: pending bytes (default: all)."""
+        if have is None:
+            have = self._have()
         whole = have // self._fb
         if self._F is not None:
             whole = min(whole, self._F - self._lo)
@@ -133,6 +134,28 @@ class FrameFeed:
         if len(self._mv):
             self._pend += self._mv
         self._mv = memoryview(b"")
+
+    def absorb(self, data: bytes | bytearray | memoryview) -> bool:
+        """The fast path of :meth:`push` for a small piece inside the frames that completes
+        nothing: buffer it and return True (else nothing is done: call :meth:`push`)."""
+        n = len(data)
+        if self._finished or n > 4096:
+            return False
+        end = None if self._F is None else self._d + self._F * self._fb
+        if self._at + n <= self._d or (end is not None and self._at >= -(-end // BLOCK) * BLOCK):
+            # before the data start, or after the last frame and its block padding: counted
+            if end is not None and self._at >= end:
+                self._beyond += n
+            self._at += n
+            return True
+        if not self._fb or self._at < self._d or (end is not None and self._at + n > end):
+            return False
+        due = self._sample if self._sample and self._file._calibration is None else self._k
+        if self._certain(len(self._pend) - self._ppos + n) >= due:
+            return False
+        self._pend += data
+        self._at += n
+        return True
 
     def push(self, data: bytes | bytearray | memoryview) -> list:
         """Push the next bytes of the input; return the chunks they complete."""

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from .decode import FlagStats
-from .errors import C3DError, Diagnostic, guard
+from .errors import C3DError, Diagnostic, LimitExceededError, guard
 from .feed import FrameFeed
 from .file import C3DFile, Chunk, check_options, parse
 from .header import BLOCK, Header
@@ -100,6 +100,8 @@ class PushReader:
         if mv.ndim != 1 or mv.itemsize != 1:
             mv = mv.cast("B")
         self.bytes_received += len(mv)
+        if self._quietly_buffered(mv):
+            return []
         with self._failing():
             out: list[Chunk] = []
             while self._file is None and len(mv):
@@ -111,6 +113,24 @@ class PushReader:
             if self._frames is not None and len(mv):
                 out += self._decoding(self._frames.push, mv)
             return out
+
+    def _quietly_buffered(self, mv: memoryview) -> bool:
+        """Small pieces that complete nothing are only buffered (no decode, no safety-net
+        set-up): one-byte feeds cost a few bytecodes each."""
+        try:
+            if self._frames is not None:
+                return self._frames.absorb(mv)
+            if self._src.available + len(mv) < self._need:
+                self._src.append(mv)
+                return True
+        except MemoryError:
+            self._error = LimitExceededError("resource exhausted while buffering pushed bytes",
+                                             code="LIMIT_RESOURCES")
+            raise self._error from None
+        except C3DError as err:
+            self._error = err
+            raise
+        return False
 
     def close(self) -> list[Chunk]:
         """End the input; return the remaining chunks.

@@ -621,10 +621,10 @@ def full_read(f, p: _Pass) -> None:
 
 def pieces(data: bytes) -> list[int]:
     """A split of ``data`` for the PushReader pass, fixed per input: one byte at a time
-    (inputs up to 64 KiB), short and long random pieces, or whole blocks."""
+    (inputs up to 8 KiB), short and long random pieces, or whole blocks."""
     rng = random.Random(zlib.crc32(data))
     kind = rng.randrange(4)
-    if kind == 0 and len(data) > 65536:
+    if kind == 0 and len(data) > 8192:
         kind = 1
     out: list[int] = []
     left = len(data)

@@ -432,3 +432,26 @@ def test_all_points_invalid_capture(invalid_points: str) -> None:
     assert "ALL_POINTS_INVALID" in [d.code for d in r.diagnostics]
     pts = joined(got)["points"]
     assert np.isnan(pts).all() == (invalid_points == "flag")
+
+
+def test_small_feeds_skip_the_decode_machinery(monkeypatch) -> None:
+    """One-byte feeds of frame bytes are only buffered: the safety net and the decoder run
+    once per completed chunk, not once per feed (the fuzz campaign's slow units: 32 KB fed a
+    byte at a time took seconds when every feed set up the guard and the frame step)."""
+    import c3dlazy.push as push_mod
+    calls = []
+    real = push_mod.guard
+
+    def counting(what):
+        calls.append(what)
+        return real(what)
+    monkeypatch.setattr(push_mod, "guard", counting)
+    data, xyz, _ = build(4, 1, 1, 5000, storage="int", seed=4)     # ~200 KB, 20-byte frames
+    r = c3dlazy.PushReader(chunk_frames=1000)
+    got = []
+    for i in range(len(data)):
+        got += r.feed(data[i:i + 1])
+    got += r.close()
+    np.testing.assert_array_equal(joined(got)["points"], xyz)
+    # the parse attempts, the 5 chunks (+ the calibration sample) and the close
+    assert len(calls) <= 16, f"{len(calls)} guarded steps for {len(data)} one-byte feeds"
