@@ -533,7 +533,8 @@ def _times(f, p: _Pass) -> None:
     if p.forward:
         # a stream's count is a claim until its frames arrive (strict mode stops at a
         # truncation and keeps it): its times may use the fixed budget, never more
-        extra = max(extra, min(lim.read_bytes_base, lim.max_chunk_bytes))
+        extra = max(extra, min(getattr(lim, "read_bytes_base", MEM_BUDGET),
+                               getattr(lim, "max_chunk_bytes", MEM_BUDGET)))
 
     def bounded(name, get):
         a = get()
