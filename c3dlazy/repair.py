@@ -154,7 +154,7 @@ def _split(name: str, dims: tuple[int, ...], raw: bytes, size: int
 
 def _managed(group: str, name: str) -> bool:
     g, n = group.upper(), name.upper()
-    if (g, n) in _MANAGED or (g, n) == ("ANALOG", "FORMAT"):
+    if (g, n) in _MANAGED or (g, n) in (("ANALOG", "FORMAT"), ("ANALOG", "RATE")):
         return True
     pat = _CONTINUED.get(g)
     return bool(pat and pat.fullmatch(n))
@@ -270,20 +270,34 @@ def _analog_plan(f: Any, fixes: list[Fix]) -> _AnalogPlan:
     return _AnalogPlan("float", False, None, None, False)
 
 
+def _usable(rate: float) -> bool:
+    """A rate the reader accepts without a diagnostic (finite, > 0, < 1e7)."""
+    return math.isfinite(rate) and 0 < rate < 1e7
+
+
 def _rates(f: Any, fixes: list[Fix]) -> tuple[float, float | None]:
+    P, A, S = f.point_count, f.analog_channel_count, f.analog_samples_per_frame
     rate = f.point_rate
-    if rate == 0 and not f.point_count and not f.analog_channel_count:
-        pass                                   # nothing a rate applies to: written as 0
-    elif not (math.isfinite(rate) and rate > 0):
-        hr = f.header.frame_rate
-        rate = hr if math.isfinite(hr) and hr > 0 else 1.0
+    if rate == 0 and not P and not A:
+        return 0.0, None                       # nothing a rate applies to: written as 0
+    if not _usable(rate):
+        if A and S and _usable(f.analog_rate) and _usable(f.analog_rate / S):
+            rate = f.analog_rate / S
+            how = "the analog rate / samples per frame"
+        else:
+            rate, how = 1.0, "a placeholder: the file states none"
         fixes.append(Fix("RATE_INVALID", "POINT:RATE", f"no usable point rate; written as "
-                         f"{rate:g} Hz"))
-    arate = f.analog_rate if f.analog_channel_count else None
-    if arate is not None and not (math.isfinite(arate) and arate > 0):
-        arate = rate * f.analog_samples_per_frame
-        fixes.append(Fix("RATE_INVALID", "ANALOG:RATE", f"no usable analog rate; written as "
-                         f"{arate:g} Hz (point rate x samples per frame)"))
+                         f"{rate:g} Hz ({how})"))
+    arate = f.analog_rate                      # also 0 without channels (allowed there)
+    if A and not _usable(arate):
+        if _usable(rate * S):
+            arate = rate * S
+            fixes.append(Fix("RATE_INVALID", "ANALOG:RATE", f"no usable analog rate; "
+                             f"written as {arate:g} Hz (point rate x samples per frame)"))
+        else:
+            fixes.append(Fix("RATE_INVALID", "ANALOG:RATE", f"the analog rate {arate:g} Hz "
+                             "is beyond what a reader accepts and cannot be derived; written "
+                             "as it is"))
     return rate, arate
 
 

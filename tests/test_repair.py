@@ -8,6 +8,8 @@ import io
 import numpy as np
 import pytest
 from conftest import CORPUS, corpus_files, corpus_id
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import c3dlazy
 from c3dlazy.repair import Fix, RepairReport, repair
@@ -188,3 +190,80 @@ def test_bad_arguments():
 def test_repair_is_exported():
     assert c3dlazy.repair is repair
     assert c3dlazy.Fix is Fix and c3dlazy.RepairReport is RepairReport
+
+
+# -- property: repair over corpus mutants ------------------------------------------------
+SMALL = [p for p in CORPUS_FILES if p.stat().st_size <= 300_000]
+
+
+def _mutant(seed: int) -> bytes:
+    import random
+
+    from fuzz import mutate
+    rng = random.Random(seed)
+    data = rng.choice(SMALL).read_bytes()
+    for _ in range(rng.randint(1, 3)):
+        data, _ = mutate.mutate(data, rng)
+    return data
+
+
+def _check_repair(data: bytes) -> str:
+    """'rejected' (lenient open refuses), 'refused:CODE' (a C3DError) or 'clean'."""
+    try:
+        src = c3dlazy.open(data, mode="lenient")
+    except c3dlazy.C3DError:
+        return "rejected"
+    with src:
+        out = io.BytesIO()
+        try:
+            report = repair(data, out)
+        except c3dlazy.C3DError as exc:
+            assert exc.code != "INTERNAL", exc
+            return f"refused:{exc.code}"
+        rates_fixed = any(x.code == "RATE_INVALID" for x in report)
+        with c3dlazy.open(out.getvalue(), mode="strict") as dst:
+            np.asarray(dst.points[:]), np.asarray(dst.analogs[:])
+            bad = [d for d in _bad(dst) if not (rates_fixed and d.code.startswith("RATE_"))]
+            assert not bad, (bad, report)
+            for attr in ("frame_count", "point_count", "analog_channel_count", "first_frame",
+                         "point_labels", "analog_labels") + \
+                    (() if rates_fixed else ("point_rate", "analog_rate")):
+                assert getattr(src, attr) == getattr(dst, attr), attr
+            assert _events(src) == _events(dst)
+            for attr in ("points", "camera_masks", "analogs", "residuals"):
+                try:
+                    a = np.asarray(getattr(src, attr)[:])
+                except c3dlazy.C3DError:
+                    continue                   # the source's data cannot be read: nothing to compare
+                b = np.asarray(getattr(dst, attr)[:])
+                if attr == "residuals" and "RESIDUAL_UNKNOWN" in report.codes:
+                    keep = ~np.isnan(a)
+                    a, b = a[keep], b[keep]
+                assert a.dtype == b.dtype and a.shape == b.shape, attr
+                assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), attr
+    return "clean"
+
+
+REPAIR_COUNTS: dict[str, int] = {}
+
+
+@pytest.mark.skipif(not SMALL, reason=f"corpus folder {CORPUS} is absent")
+@settings(max_examples=150, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 2 ** 32 - 1))
+def test_repair_property_over_corpus_mutants(seed):
+    import warnings
+    warnings.simplefilter("ignore")
+    outcome = _check_repair(_mutant(seed))
+    key = outcome.split(":")[0]
+    REPAIR_COUNTS[key] = REPAIR_COUNTS.get(key, 0) + 1
+    REPAIR_COUNTS["inputs"] = REPAIR_COUNTS.get("inputs", 0) + 1
+
+
+@pytest.mark.skipif(not SMALL, reason=f"corpus folder {CORPUS} is absent")
+def test_repair_property_counts():
+    if not REPAIR_COUNTS:
+        pytest.fail("the property test did not run before this one")
+    print(f"\nrepair property test outcomes: {REPAIR_COUNTS}")
+    accepted = REPAIR_COUNTS.get("clean", 0) + REPAIR_COUNTS.get("refused", 0)
+    assert REPAIR_COUNTS.get("clean", 0) >= 0.9 * accepted, REPAIR_COUNTS
