@@ -234,7 +234,7 @@ def _check_repair(data: bytes) -> str:
                 try:
                     a = np.asarray(getattr(src, attr)[:])
                 except c3dlazy.C3DError:
-                    continue                   # the source's data cannot be read: nothing to compare
+                    continue                   # unreadable source data: nothing to compare
                 b = np.asarray(getattr(dst, attr)[:])
                 if attr == "residuals" and "RESIDUAL_UNKNOWN" in report.codes:
                     keep = ~np.isnan(a)
