@@ -332,7 +332,7 @@ def _fixes_from_diagnostics(f: Any, fixes: list[Fix]) -> list[Fix]:
         if tag not in seen:
             seen.add(tag)
             out.append(Fix(d.code, d.where, d.message))
-    return out + [x for x in fixes if (x.code, x.where) not in seen]
+    return out + fixes                             # repair's own: what it wrote instead
 
 
 def repair(src: Any, dst: Any, *, processor: str | None = None) -> RepairReport:
