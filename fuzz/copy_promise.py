@@ -106,10 +106,11 @@ def compare(src: Any, dst: Any) -> None:
     for key in keys_a:
         a = _get(key, lambda k=key: src.parameters[k].value)
         b = _get(key, lambda k=key: dst.parameters[k].value)
-        if key in decided:
-            want = decided[key]
-            if want is not None and b[0] == "ok" and np.ravel(b[1]).size and \
-                    int(np.ravel(b[1])[0]) & 0xFFFF != want & 0xFFFF:
+        if key in decided and src.parameters[key].type_code != -1:
+            want = decided[key]       # a character value is not rewritten: compared below
+            got = np.ravel(b[1]) if b[0] == "ok" else np.zeros(0)
+            if want is not None and got.size and np.isfinite(got[0]) and \
+                    int(got[0]) & 0xFFFF != want & 0xFFFF:
                 raise _broken("compare", f"{key} = {b[1]} in the copy, the reader decided {want}")
             continue
         if a[0] != b[0] or not _same(a[1], b[1]):
