@@ -1087,6 +1087,12 @@ def _copy_frames(f: Any, fh: BinaryIO, sfmt: NumberFormat, dfmt: NumberFormat) -
     return written
 
 
+def _counted_from_size(f: Any) -> bool:
+    """Did the reader take the frame count from the file size (not from a stated count)?"""
+    source = str(f.interpretation.get("frame_count_source", ""))
+    return source.startswith(("file size", "end of stream"))
+
+
 def copy(src: Any, dst: Any, *, processor: str | None = None, pad: bool = False) -> None:
     """Losslessly re-encode ``src`` (opened leniently) into ``dst``.
 
@@ -1099,7 +1105,9 @@ def copy(src: Any, dst: Any, *, processor: str | None = None, pad: bool = False)
     the storage sign of the scale). A copy without frames has no size to settle a
     conflict the source's size settled: there ``POINT:USED``, ``ANALOG:USED`` and
     ``POINT:SCALE`` are rewritten to the reader's decisions. The data are the
-    ``f.frame_count`` frames the reader resolves. With the same processor (default)
+    ``f.frame_count`` frames the reader resolves (when it counted them from the file
+    size and the copy ends on a block boundary, one zero block follows, so that trailing
+    all-zero frames are not taken for block padding). With the same processor (default)
     all value bytes are copied verbatim; with another ``processor`` integers are
     byte-swapped and reals re-encoded (a DEC reserved operand becomes NaN).
 
@@ -1128,6 +1136,12 @@ def copy(src: Any, dst: Any, *, processor: str | None = None, pad: bool = False)
             end = (data_start - 1) * BLOCK + written
             if pad and end % BLOCK:
                 fh.write(b"\0" * (BLOCK - end % BLOCK))
+                end += BLOCK - end % BLOCK
+            if written and end % BLOCK == 0 and _counted_from_size(f):
+                # a count the reader takes from the size drops all-zero frames inside a
+                # block-aligned final block (padding, C3D-FORMAT.md 6.3): one zero block
+                # after the data makes that block padding, and the frames stay frames
+                fh.write(b"\0" * BLOCK)
             fh.flush()
         finally:
             if owns:
