@@ -413,6 +413,13 @@ class Writer:
     >>> with Writer("out.c3d", n_points=2, point_rate=100.0) as w:   # doctest: +SKIP
     ...     for chunk in chunks:              # (n, 2, 3) arrays
     ...         w.write_frames(chunk)
+
+    Analog values are physical (module doc). ``analog_scale``/``analog_offset``
+    (scalar or per channel) and ``gen_scale`` set the calibration written; integer
+    storage with analog channels needs ``analog_scale`` (the range is unknown while
+    streaming) unless ``raw_analogs=True`` (values are the stored codes).
+    ``default_metadata=False`` leaves out the POINT/ANALOG ``UNITS`` and
+    ``DESCRIPTIONS`` defaults. ``ValueError``/``TypeError`` signal bad arguments.
     """
 
     def __init__(self, target: Any, *, n_points: int, n_analog: int = 0,
