@@ -1028,6 +1028,7 @@ def _copy_header(f: Any, sfmt: NumberFormat, dfmt: NumberFormat, data_start: int
     """Block 1 with its stated values, the data pointer, and the counts the reader decided."""
     h, lay = f.header, f.layout
     P, AS, S = lay.point_count, lay.analog_per_frame, lay.analog_samples_per_frame
+    first, last = _frame_statement(f) or (h.first_frame, h.last_frame)
     if not AS:
         AS, S = h.analog_per_frame if lay.analog_channel_count else 0, \
             h.analog_samples_per_frame
@@ -1038,14 +1039,14 @@ def _copy_header(f: Any, sfmt: NumberFormat, dfmt: NumberFormat, data_start: int
         if sfmt.name == dfmt.name:
             hb = bytearray(f.raw_header)
             hb[0] = 2
-            hb[2:6] = _u16_bytes(dfmt, [P, AS])
+            hb[2:10] = _u16_bytes(dfmt, [P, AS, first, last])
             hb[16:20] = _u16_bytes(dfmt, [data_start, S])
             if scale != h.scale or (scale == scale) != (h.scale == h.scale):
                 hb[12:16] = dfmt.encode_reals(np.array([scale], np.float32))
             return bytes(hb)
         events = [(e.label.encode("latin-1", "replace")[:4].ljust(4, b" "), e.time, e.display)
                   for e in h.events]
-        return _header(dfmt, P=P, AS=AS, first=h.first_frame, last=h.last_frame,
+        return _header(dfmt, P=P, AS=AS, first=first, last=last,
                        max_gap=h.max_gap, scale=scale, data_start=data_start, S=S,
                        rate=h.frame_rate, events=events, label_range_key=h.label_range_key,
                        label_range_block=h.label_range_block, event_key=h.event_label_key)
@@ -1100,6 +1101,37 @@ def _counted_from_size(f: Any) -> bool:
     return source.startswith(("file size", "end of stream"))
 
 
+def _frame_statement(f: Any) -> tuple[int, int] | None:
+    """Header words 4-5 (first, last) that state a frame count the reader took from the
+    file size (none stated, or all stated ones beyond the file): the copy holds exactly
+    those frames, so the size would no longer decide the same way (a stated count could
+    fit, trailing zero frames could pass for block padding). None when not needed or when
+    16 bits cannot hold it."""
+    F = f.layout.frame_count
+    first = f.header.first_frame
+    if not F or not _counted_from_size(f) or first + F - 1 > 65535:
+        return None
+    return first, first + F - 1
+
+
+def _check_padding_block(f: Any) -> None:
+    """Without a header statement, the zero block after the data must not let a stated
+    count fit that the source's size did not."""
+    lay = f.layout
+    if not lay.frame_count or not _counted_from_size(f) or _frame_statement(f) is not None \
+            or not lay.frame_bytes:
+        return
+    room = lay.frame_count + BLOCK // lay.frame_bytes
+    stated = f.interpretation.get("frame_count_candidates") or {}
+    hit = [k for k, v in stated.items() if lay.frame_count < v <= room]
+    if hit:
+        raise UnrepresentableError(
+            f"the frame count {lay.frame_count} comes from the file size; header words 4-5 "
+            f"cannot state it (first frame {f.header.first_frame}) and {hit[0]} "
+            f"({stated[hit[0]]}) would fit the copy", code="UNREPRESENTABLE",
+            where="frame count")
+
+
 def copy(src: Any, dst: Any, *, processor: str | None = None, pad: bool = False) -> None:
     """Losslessly re-encode ``src`` (opened leniently) into ``dst``.
 
@@ -1133,6 +1165,7 @@ def copy(src: Any, dst: Any, *, processor: str | None = None, pad: bool = False)
         dfmt = FORMATS[processor or f.processor]
         recs = _copy_records(f, sfmt, dfmt)
         _state_decisions(f, recs, dfmt)
+        _check_padding_block(f)
         section, data_start = _copy_section(f, recs, dfmt)
         header = _copy_header(f, sfmt, dfmt, data_start)
         fh, owns = _open_target(dst)
@@ -1144,7 +1177,8 @@ def copy(src: Any, dst: Any, *, processor: str | None = None, pad: bool = False)
             if pad and end % BLOCK:
                 fh.write(b"\0" * (BLOCK - end % BLOCK))
                 end += BLOCK - end % BLOCK
-            if written and end % BLOCK == 0 and _counted_from_size(f):
+            if written and end % BLOCK == 0 and _counted_from_size(f) and \
+                    _frame_statement(f) is None:
                 # a count the reader takes from the size drops all-zero frames inside a
                 # block-aligned final block (padding, C3D-FORMAT.md 6.3): one zero block
                 # after the data makes that block padding, and the frames stay frames
