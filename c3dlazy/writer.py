@@ -1141,12 +1141,13 @@ def copy(src: Any, dst: Any, *, processor: str | None = None, pad: bool = False)
     and locked flag; ``POINT:DATA_START`` is updated. The header keeps its stated
     values (frames, rate, events...) except the parameter and data pointers and the
     counts the reader decided (points, analog values per frame, samples per frame,
-    the storage sign of the scale). A copy without frames has no size to settle a
+    the storage sign of the scale, a frame range counted from the size). A copy without frames has no size to settle a
     conflict the source's size settled: there ``POINT:USED``, ``ANALOG:USED`` and
     ``POINT:SCALE`` are rewritten to the reader's decisions. The data are the
-    ``f.frame_count`` frames the reader resolves (when it counted them from the file
-    size and the copy ends on a block boundary, one zero block follows, so that trailing
-    all-zero frames are not taken for block padding). With the same processor (default)
+    ``f.frame_count`` frames the reader resolves; when it counted them from the file
+    size, header words 4-5 state that count (else, where 16 bits cannot, one zero block
+    follows block-aligned data so trailing all-zero frames are not taken for padding).
+    With the same processor (default)
     all value bytes are copied verbatim; with another ``processor`` integers are
     byte-swapped and reals re-encoded (a DEC reserved operand becomes NaN).
 
