@@ -207,7 +207,11 @@ elif tool == "sqzc3d":
             v = mod.read(path, start_frame=lo, frame_count=min(1024, frames - lo))
             v.points; v.analogs
 dt = time.perf_counter() - t
-print(json.dumps({"s": dt, "rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+# VmHWM: this process's own peak (ru_maxrss would carry the forking parent's over exec)
+hwm = [ln for ln in open("/proc/self/status") if ln.startswith("VmHWM")]
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+rss = (int(hwm[0].split()[1]) if hwm else peak) / 1024
+print(json.dumps({"s": dt, "rss_mib": rss}))
 '''
 
 
@@ -286,6 +290,7 @@ def report(kind: str, path: Path, repeat: int, peers: list[str], fresh_repeat: i
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--frames", type=int, default=30000)
+    ap.add_argument("--mb", type=float, default=None, help="file size instead of --frames")
     ap.add_argument("--points", type=int, default=160)
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--fresh-repeat", type=int, default=2)
@@ -300,9 +305,13 @@ def main() -> None:
           f"numpy {np.__version__}, {os.cpu_count()} cpus; files in {folder}; "
           f"best of {args.repeat}, interleaved; ratios = tool / plain numpy (lower is better)")
     for kind in args.kinds.split(","):
-        path = folder / f"{kind}-{args.frames}x{args.points}.c3d"
+        frames = args.frames
+        if args.mb:
+            word = 4 if kind.endswith("float") else 2
+            frames = max(1, int(args.mb * 1e6) // ((4 * args.points + 160) * word))
+        path = folder / f"{kind}-{frames}x{args.points}.c3d"
         if not path.exists():
-            make_file(path, kind, frames=args.frames, points=args.points)
+            make_file(path, kind, frames=frames, points=args.points)
         try:
             report(kind, path, args.repeat, peers, args.fresh_repeat)
         finally:

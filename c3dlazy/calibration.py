@@ -37,6 +37,16 @@ def _per_channel(values: np.ndarray, n: int, default: float, key: str,
     return out
 
 
+def _median(a: np.ndarray) -> np.ndarray:
+    """``np.median(a, axis=0)`` (NaN where a column holds NaN) without its lazy import of
+    ``numpy.ma``, which costs tens of milliseconds on the first read of a process."""
+    n = a.shape[0]
+    s = np.sort(a, axis=0)
+    mid = s[n // 2] if n % 2 else (s[n // 2 - 1] + s[n // 2]) / 2
+    nan = np.isnan(a).any(axis=0)
+    return np.where(nan, np.nan, mid) if np.any(nan) else mid
+
+
 def analog_calibration(index: ParameterIndex, layout: FrameLayout, sink: Diagnostics,
                        engine: UnsignedEngine, sample: np.ndarray | None) -> AnalogCalibration:
     """Build the calibration of every channel; ``sample`` = first frame records (or None)."""
@@ -91,7 +101,7 @@ def analog_calibration(index: ParameterIndex, layout: FrameLayout, sink: Diagnos
         offset[neg] = unsigned_vals[neg]
     elif A and sample is not None and sample.size and not _format_says_signed(index):
         raw = decode_raw_analogs(layout, sample).astype(np.float64)
-        med = np.median(raw, axis=0) if raw.size else np.zeros(A)
+        med = _median(raw) if raw.size else np.zeros(A)
         for c in np.nonzero(neg)[0]:
             near_unsigned = abs(med[c] - unsigned_vals[c]) < abs(med[c] - signed[c])
             if near_unsigned:
@@ -123,9 +133,9 @@ def analog_calibration(index: ParameterIndex, layout: FrameLayout, sink: Diagnos
                 # values to -48401 in its float twin) also jumps, but sits near 0 and must
                 # stay signed.
                 wraps = col.size > 1 and (col.max() > 16384) and (col.min() < -16384) and \
-                    np.any(np.abs(np.diff(col)) > 32768) and np.median(np.abs(col)) > 16384
+                    np.any(np.abs(np.diff(col)) > 32768) and _median(np.abs(col)) > 16384
                 low_vs_offset = col.size and col.min() <= -16384 and unsigned_vals[c] > 16384 \
-                    and np.median(col) <= -16384
+                    and _median(col) <= -16384
                 if wraps or low_vs_offset:
                     rule = ("analog: integer samples wrap between +32767 and -32768"
                             if wraps else "analog: samples <= -16384 with offset > 16384")

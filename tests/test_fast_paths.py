@@ -243,3 +243,13 @@ def test_fourth_word_classes(tmp_path, only_negative):
         assert np.isnan(res[:, i]).all() == (kind != "valid"), (w4, kind)
         if kind == "valid":
             assert (res[:, i] == (int(w4) & 0xFF)).all()
+
+
+def test_calibration_median_is_numpys():
+    from c3dlazy.calibration import _median
+    rng = np.random.default_rng(3)
+    for shape in [(1, 3), (2, 3), (7, 4), (256, 16), (5,), (6,)]:
+        a = rng.integers(-40000, 40000, shape).astype(np.float64)
+        np.testing.assert_array_equal(_median(a), np.median(a, axis=0))
+        a[min(2, shape[0] - 1)] = np.nan
+        np.testing.assert_array_equal(_median(a), np.median(a, axis=0))
