@@ -155,9 +155,19 @@ def run_local(path: Path, repeat: int) -> dict[str, float]:
         r["sel_ana_vs_whole"] = sa / ana
         r["sel_pts_share"] = 2 / max(1, f.point_count)
         r["sel_ana_share"] = 1 / max(1, f.analog_channel_count)
-    bo, co = best([lambda: baseline_open(path), lambda: c3dlazy.open(path).close()], repeat)
+    # the same header and parameter section in front of 10 GB (sparse: no disk used)
+    sparse = path.with_name(path.stem + "-sparse10g.c3d")
+    with open(path, "rb") as src, open(sparse, "wb") as dst:
+        dst.write(src.read(f.layout.data_offset))
+    os.truncate(sparse, 10 * 2 ** 30)
+    try:
+        bo, co, cs = best([lambda: baseline_open(path), lambda: c3dlazy.open(path).close(),
+                           lambda: c3dlazy.open(sparse, mode="lenient").close()], repeat * 5)
+    finally:
+        os.unlink(sparse)
     r["open_ratio"] = co / bo
     r["open_ms"] = co * 1e3
+    r["open_sparse_ms"] = cs * 1e3
     return r
 
 
@@ -264,7 +274,7 @@ def report(kind: str, path: Path, repeat: int, peers: list[str], fresh_repeat: i
     print(f"  analogs[:, 0] vs whole analogs    {r['sel_ana_vs_whole']:.3f} "
           f"(returns {r['sel_ana_share']:.3f} of it)")
     print(f"  open                              {r['open_ratio']:.2f}x the plain header "
-          f"parse, {r['open_ms']:.2f} ms")
+          f"parse, {r['open_ms']:.2f} ms; 10 GB sparse file {r['open_sparse_ms']:.2f} ms")
     tools = ["c3dlazy"] + [p for p in peers if available(p)]
     missing = [p for p in peers if not available(p)]
     if missing:

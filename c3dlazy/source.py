@@ -95,6 +95,12 @@ class BufferSource:
         return f"<BufferSource {self.size} bytes>"
 
 
+#: how far before a released range its first page fault may have mapped pages: Linux maps
+#: up to 64 KiB around a faulting page (``fault_around_bytes``) and a whole large page-cache
+#: folio (up to 2 MiB) at once, so ``release`` reaches back this far
+RELEASE_LOOKBACK_BYTES = 4 * 1024 * 1024
+
+
 class MmapSource:
     """A memory-mapped file (the default for paths)."""
 
@@ -145,7 +151,10 @@ class MmapSource:
         if self._mm is None or n <= 0 or not hasattr(self._mm, "madvise"):
             return
         page = mmap.PAGESIZE
-        start = (offset // page) * page
+        # the first read of this range also mapped pages just before it (fault-around,
+        # large folios): release those too, or every chunk leaves some resident and a
+        # long stream's RSS grows with the file (2 GB: +50 MiB)
+        start = (max(0, offset - RELEASE_LOOKBACK_BYTES) // page) * page
         end = min(self._size, offset + n)
         if end > start:
             try:

@@ -253,3 +253,33 @@ def test_calibration_median_is_numpys():
         np.testing.assert_array_equal(_median(a), np.median(a, axis=0))
         a[min(2, shape[0] - 1)] = np.nan
         np.testing.assert_array_equal(_median(a), np.median(a, axis=0))
+
+
+def _rss_file_kib() -> int | None:
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("RssFile:"):
+                    return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+@pytest.mark.skipif(_rss_file_kib() is None, reason="needs /proc/self/status RssFile (Linux)")
+def test_streaming_a_mapped_file_keeps_its_pages_released(tmp_path):
+    path = tmp_path / "long.c3d"
+    frames, points = 10_000, 160                 # 25.6 MB of frames
+    rng = np.random.default_rng(4)
+    with c3dlazy.Writer(path, n_points=points, point_rate=100.0) as w:
+        for _ in range(frames // 1000):
+            w.write_frames(rng.uniform(-1, 1, (1000, points, 3)).astype(np.float32))
+    with c3dlazy.open(path) as f:
+        f.calibration  # noqa: B018
+        before = _rss_file_kib()
+        peak = 0
+        for i, _chunk in enumerate(f.iter_chunks(frames=8)):    # 20 KB chunks: many faults
+            if i % 50 == 0:
+                peak = max(peak, _rss_file_kib() - before)
+    # without the look-back every chunk left its fault-around pages mapped: ~the whole file
+    assert peak < 8 * 1024, f"mapped file pages grew by {peak} KiB while streaming"
