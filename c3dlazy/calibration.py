@@ -10,6 +10,8 @@ strict mode only reports that evidence.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from .decode import AnalogCalibration, decode_raw_analogs
@@ -37,7 +39,7 @@ def _per_channel(values: np.ndarray, n: int, default: float, key: str,
     return out
 
 
-def _median(a: np.ndarray) -> np.ndarray:
+def _median(a: np.ndarray) -> Any:
     """``np.median(a, axis=0)`` (NaN where a column holds NaN) without its lazy import of
     ``numpy.ma``, which costs tens of milliseconds on the first read of a process."""
     n = a.shape[0]
