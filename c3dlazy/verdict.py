@@ -50,6 +50,9 @@ __all__ = [
     "info_record",
     "jsonable",
     "summarise",
+    "summary_error_record",
+    "summary_record",
+    "valid_per_point",
     "validate",
     "validation_record",
     "verdict_of",
@@ -195,6 +198,29 @@ def info_record(f: Any) -> dict[str, Any]:
     }
 
 
+def valid_per_point(chunk: Any) -> np.ndarray:
+    """Per point, the frames of ``chunk`` (a :class:`~c3dlazy.file.Chunk`) where it is valid."""
+    return (~np.isnan(chunk.points[..., 0])).sum(axis=0)
+
+
+def summary_record(f: Any, name: str, valid_counts: Any, frames_read: int) -> dict[str, Any]:
+    """The ``summarise`` record of an input read to the end without error: ``info_record``
+    plus ``frames_read``, ``valid_samples`` (per point, in order) and ``verdict``/``error``."""
+    rec = info_record(f)
+    rec["file"] = name
+    rec["frames_read"] = int(frames_read)
+    rec["valid_samples"] = [{"label": lab, "valid": int(n)}
+                            for lab, n in zip(f.point_labels, valid_counts, strict=True)]
+    rec["verdict"] = verdict_of(f.diagnostics, None)
+    rec["error"] = None
+    return rec
+
+
+def summary_error_record(name: str, error: dict[str, Any]) -> dict[str, Any]:
+    """The ``summarise`` record of an input that was refused."""
+    return {"file": name, "verdict": INVALID, "error": error}
+
+
 def summarise(source: SourceLike, *, mode: str = "lenient", name: str | None = None,
               chunk_frames: int = 4096, limits: Limits | None = None) -> dict[str, Any]:
     """``info_record`` plus ``valid_samples`` (per point, in order: label and the number of
@@ -206,18 +232,11 @@ def summarise(source: SourceLike, *, mode: str = "lenient", name: str | None = N
             counts = np.zeros(f.point_count, dtype=np.int64)
             frames_read = 0
             for chunk in f.iter_chunks(frames=chunk_frames):
-                counts += (~np.isnan(chunk.points[..., 0])).sum(axis=0)
+                counts += valid_per_point(chunk)
                 frames_read = chunk.stop
-            rec = info_record(f)
-            rec["file"] = label
-            rec["frames_read"] = frames_read
-            rec["valid_samples"] = [{"label": lab, "valid": int(n)}
-                                    for lab, n in zip(f.point_labels, counts, strict=True)]
-            rec["verdict"] = verdict_of(f.diagnostics, None)
-            rec["error"] = None
-            return rec
+            return summary_record(f, label, counts, frames_read)
     except C3DError as exc:
-        return {"file": label, "verdict": INVALID, "error": error_record(exc.code, str(exc))}
+        return summary_error_record(label, error_record(exc.code, str(exc)))
     except OSError as exc:
-        return {"file": label, "verdict": INVALID,
-                "error": error_record("OPEN_FAILED", f"{label}: {exc.strerror or exc}")}
+        return summary_error_record(
+            label, error_record("OPEN_FAILED", f"{label}: {exc.strerror or exc}"))

@@ -1,0 +1,134 @@
+"""Settings of the ingestion service and the command-line options that set them.
+
+No web framework is imported here, so the ``c3dlazy serve`` command can build its
+argument parser without loading Starlette or uvicorn.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from dataclasses import dataclass, field
+
+from ..limits import Limits
+
+__all__ = ["ServerConfig", "add_arguments", "config_from_args"]
+
+MiB = 1024 * 1024
+
+
+@dataclass(frozen=True)
+class ServerConfig:
+    """What one service instance accepts and how it spends its resources.
+
+    Attributes
+    ----------
+    max_upload:
+        Bytes one request body may have; the request is answered 413 as soon as
+        more arrive (or at once when ``Content-Length`` says so).
+    read_timeout:
+        Seconds a request may spend waiting for its body in total; a client
+        slower than that is answered 408 (the slow-loris defence).
+    idle_timeout:
+        Seconds allowed between two body chunks (``None``: ``read_timeout``).
+    concurrency:
+        Uploads in flight; one more is answered 503 with ``Retry-After``.
+    max_seconds:
+        CPU seconds of decoding one upload may use; then its record says
+        ``invalid`` with code ``TIME_LIMIT`` and the rest is not read.
+    workers:
+        Threads decoding large uploads (numpy releases the GIL while converting).
+    slice_bytes:
+        The largest piece handed to the parser at once (bounds one step's work).
+    inline_bytes:
+        Bytes of a request parsed on the event loop itself; everything after them
+        (and the final flush) runs on the worker pool. Small files never pay a
+        thread hop; a large one never holds the loop for more than one slice.
+    chunk_frames:
+        Frames per decoded chunk (as ``c3dlazy validate --chunk``).
+    retry_after:
+        Seconds announced in the ``Retry-After`` header of a 503.
+    limits:
+        The reader's :class:`~c3dlazy.Limits`.
+    """
+
+    max_upload: int = 64 * MiB
+    read_timeout: float = 30.0
+    idle_timeout: float | None = None
+    concurrency: int = 16
+    max_seconds: float = 10.0
+    workers: int = field(default_factory=lambda: max(1, min(8, os.cpu_count() or 1)))
+    slice_bytes: int = 64 * 1024
+    inline_bytes: int = 256 * 1024
+    chunk_frames: int = 4096
+    retry_after: int = 1
+    limits: Limits = field(default_factory=Limits)
+
+    def __post_init__(self) -> None:
+        for name in ("max_upload", "concurrency", "workers", "slice_bytes", "chunk_frames"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"ServerConfig.{name} must be a positive int, not {value!r}")
+        for name in ("inline_bytes", "retry_after"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                raise ValueError(f"ServerConfig.{name} must be a non-negative int, not {value!r}")
+        for name in ("read_timeout", "max_seconds"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or isinstance(value, bool) or not value > 0:
+                raise ValueError(f"ServerConfig.{name} must be a positive number, not {value!r}")
+        if self.idle_timeout is not None and not self.idle_timeout > 0:
+            raise ValueError(
+                f"ServerConfig.idle_timeout must be positive, not {self.idle_timeout!r}")
+
+    @property
+    def gap_timeout(self) -> float:
+        """Seconds allowed between two body chunks."""
+        return self.read_timeout if self.idle_timeout is None else min(self.idle_timeout,
+                                                                       self.read_timeout)
+
+
+def _megabytes(text: str) -> int:
+    value = float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be a positive number of MB, not {text!r}")
+    return max(1, int(value * MiB))
+
+
+def _positive(text: str) -> float:
+    value = float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be positive, not {text!r}")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``c3dlazy serve`` (and ``python -m c3dlazy.server``)."""
+    d = ServerConfig()
+    parser.add_argument("--host", default="127.0.0.1", help="address to listen on")
+    parser.add_argument("--port", type=int, default=8000, help="TCP port")
+    parser.add_argument("--max-upload", type=_megabytes, default=d.max_upload, metavar="MB",
+                        help=f"largest request body in MiB (default {d.max_upload // MiB})")
+    parser.add_argument("--read-timeout", type=_positive, default=d.read_timeout, metavar="S",
+                        help="seconds a request may wait for its whole body "
+                             f"(default {d.read_timeout:g})")
+    parser.add_argument("--idle-timeout", type=_positive, default=None, metavar="S",
+                        help="seconds allowed between two body chunks (default: --read-timeout)")
+    parser.add_argument("--concurrency", type=int, default=d.concurrency, metavar="N",
+                        help=f"uploads in flight before 503 (default {d.concurrency})")
+    parser.add_argument("--max-seconds", type=_positive, default=d.max_seconds, metavar="S",
+                        help=f"CPU seconds of decoding per upload (default {d.max_seconds:g})")
+    parser.add_argument("--workers", type=int, default=d.workers, metavar="N",
+                        help=f"decoding threads (default {d.workers})")
+    parser.add_argument("--chunk", type=int, default=d.chunk_frames, metavar="FRAMES",
+                        help=f"frames per decoded chunk (default {d.chunk_frames})")
+    parser.add_argument("--access-log", default="-", metavar="PATH",
+                        help="file for the JSON access log, '-' for standard error")
+
+
+def config_from_args(args: argparse.Namespace) -> ServerConfig:
+    """The :class:`ServerConfig` the parsed options describe (``ValueError`` if inconsistent)."""
+    return ServerConfig(max_upload=args.max_upload, read_timeout=args.read_timeout,
+                        idle_timeout=args.idle_timeout, concurrency=args.concurrency,
+                        max_seconds=args.max_seconds, workers=args.workers,
+                        chunk_frames=args.chunk)

@@ -1,0 +1,199 @@
+"""The ingestion app in-process (httpx's ASGI transport, direct ASGI calls) and its parts:
+settings, options, where decoding runs, the decode budget, early stops."""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import threading
+
+import anyio
+import httpx
+import pytest
+
+pytest.importorskip("starlette")
+
+from conftest import corpus_files, requires_corpus
+
+from c3dlazy import verdict
+from c3dlazy.server import ServerConfig, add_arguments, config_from_args, create_app
+from c3dlazy.server.app import Service
+
+MiB = 1024 * 1024
+
+
+def run_app(config: ServerConfig, body_chunks: list[bytes], path: str = "/v1/validate",
+            headers: dict[str, str] | None = None):
+    """POST the chunks through httpx's ASGI transport; (response, access-log entries)."""
+    log: list[dict] = []
+    app = create_app(config, access_log=log.append, watch_loop=False)
+
+    async def go():
+        async def body():
+            for c in body_chunks:
+                yield c
+        transport = httpx.ASGITransport(app=app)
+        async with httpx.AsyncClient(transport=transport, base_url="http://t") as client:
+            return await client.post(path, content=body(), headers=headers or {})
+
+    return anyio.run(go), log
+
+
+# ----------------------------------------------------------------------------- settings
+@pytest.mark.parametrize("field,value", [("max_upload", 0), ("concurrency", 0),
+                                         ("read_timeout", 0), ("max_seconds", -1.0),
+                                         ("workers", True), ("idle_timeout", 0.0),
+                                         ("inline_bytes", -1)])
+def test_config_refuses_bad_values(field, value):
+    with pytest.raises(ValueError, match=field):
+        ServerConfig(**{field: value})
+
+
+def test_gap_timeout_defaults_to_and_never_exceeds_the_read_timeout():
+    assert ServerConfig(read_timeout=7).gap_timeout == 7
+    assert ServerConfig(read_timeout=7, idle_timeout=2).gap_timeout == 2
+    assert ServerConfig(read_timeout=7, idle_timeout=20).gap_timeout == 7
+
+
+def test_command_line_options():
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(["--max-upload", "2.5", "--read-timeout", "4", "--concurrency",
+                              "3", "--max-seconds", "0.5", "--idle-timeout", "1"])
+    cfg = config_from_args(args)
+    assert cfg.max_upload == int(2.5 * MiB) and cfg.concurrency == 3
+    assert (cfg.read_timeout, cfg.idle_timeout, cfg.max_seconds) == (4, 1, 0.5)
+    assert (args.host, args.port) == ("127.0.0.1", 8000)
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--max-upload", "0"])
+
+
+def test_importing_the_server_package_loads_no_web_framework():
+    code = ("import sys, c3dlazy.server; "
+            "print(sorted(m for m in ('starlette', 'uvicorn') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    assert out == "[]"
+
+
+# ------------------------------------------------------------------ where decoding runs
+class RecordingIngest:
+    """Stands in for an Ingest: records each piece it is fed and on which thread."""
+
+    def __init__(self) -> None:
+        self.bytes_fed = 0
+        self.done = False
+        self.pieces: list[tuple[int, int, int]] = []   # (offset, size, thread id)
+        self.finished_on: int | None = None
+
+    def feed(self, data: bytes) -> None:
+        self.pieces.append((self.bytes_fed, len(data), threading.get_ident()))
+        self.bytes_fed += len(data)
+
+    def finish(self) -> None:
+        self.finished_on = threading.get_ident()
+
+
+@pytest.mark.parametrize("total", [10_000, 3 * MiB + 17])
+def test_large_bodies_are_sliced_and_decoded_off_the_event_loop(total):
+    cfg = ServerConfig(slice_bytes=64 * 1024, inline_bytes=256 * 1024, workers=2)
+    svc = Service(cfg)
+    ingest = RecordingIngest()
+    loop_thread: list[int] = []
+
+    async def go():
+        loop_thread.append(threading.get_ident())
+        # one body chunk of 1 MiB + 5, then the rest in one piece
+        first = min(total, MiB + 5)
+        await svc.feed(ingest, bytes(first))
+        await svc.feed(ingest, bytes(total - first))
+        await svc.finish(ingest)
+
+    anyio.run(go)
+    assert sum(size for _, size, _ in ingest.pieces) == total
+    for offset, size, thread in ingest.pieces:
+        assert size <= cfg.slice_bytes
+        on_loop = thread == loop_thread[0]
+        assert on_loop == (offset + size <= cfg.inline_bytes), (offset, size)
+    assert (ingest.finished_on == loop_thread[0]) == (total <= cfg.inline_bytes)
+
+
+# ----------------------------------------------------------------------- early stops
+@requires_corpus
+def test_decode_budget_ends_the_upload_with_time_limit():
+    p = max(corpus_files(), key=lambda q: q.stat().st_size)
+    data = p.read_bytes()
+    chunks = [data[i:i + 65536] for i in range(0, len(data), 65536)]
+    r, log = run_app(ServerConfig(max_seconds=1e-9, inline_bytes=0), chunks)
+    assert r.status_code == 200
+    rec = r.json()
+    assert rec["verdict"] == "invalid" and rec["error"]["code"] == "TIME_LIMIT"
+    assert r.headers["connection"] == "close"       # the rest was never read
+    assert log[-1]["bytes"] < len(data)
+    assert log[-1]["code"] == "TIME_LIMIT"
+
+
+def test_a_refused_file_stops_the_reading():
+    junk = b"\x00" * 4096
+    r, log = run_app(ServerConfig(), [junk] * 100)
+    rec = r.json()
+    assert rec["verdict"] == "invalid"
+    assert rec["error"]["code"] == verdict.validate(junk * 100)["error"]["code"]
+    assert log[-1]["bytes"] < 100 * len(junk)
+    assert r.headers["connection"] == "close"
+
+
+def test_summary_of_a_refused_file_is_the_summarise_record():
+    junk = b"MZ" + b"\xff" * 1000
+    r, _ = run_app(ServerConfig(), [junk], path="/v1/summary")
+    expected = verdict.summarise(junk)
+    got = r.json()
+    assert got["verdict"] == expected["verdict"] == "invalid"
+    assert got["error"] == expected["error"]
+    assert set(got) == set(expected)
+
+
+def test_unknown_mode_is_400():
+    r, log = run_app(ServerConfig(), [b"x"], path="/v1/validate?mode=sloppy")
+    assert r.status_code == 400 and r.json()["error"]["code"] == "BAD_MODE"
+    assert log[-1]["status"] == 400 and log[-1]["code"] == "BAD_MODE"
+
+
+def asgi_post(app, headers: list[tuple[bytes, bytes]], messages: list[dict]) -> list[dict]:
+    """Call the ASGI app directly with the given receive messages; what it sent."""
+    sent: list[dict] = []
+    queue = list(messages)
+
+    async def receive():
+        return queue.pop(0) if queue else {"type": "http.disconnect"}
+
+    async def send(message):
+        sent.append(message)
+
+    scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1",
+             "method": "POST", "scheme": "http", "path": "/v1/validate", "raw_path":
+             b"/v1/validate", "query_string": b"", "headers": headers, "client": ("t", 1),
+             "server": ("t", 80), "root_path": ""}
+    anyio.run(app, scope, receive, send)
+    return sent
+
+
+def test_bad_content_length_is_400():
+    log: list[dict] = []
+    app = create_app(ServerConfig(), access_log=log.append, watch_loop=False)
+    sent = asgi_post(app, [(b"content-length", b"12x")], [])
+    assert sent[0]["status"] == 400
+    assert log[-1]["code"] == "BAD_CONTENT_LENGTH"
+
+
+def test_disconnect_is_logged_and_frees_the_slot():
+    log: list[dict] = []
+    app = create_app(ServerConfig(concurrency=1), access_log=log.append, watch_loop=False)
+    body = {"type": "http.request", "body": b"\x02\x50" + bytes(1000), "more_body": True}
+    asgi_post(app, [], [body, {"type": "http.disconnect"}])
+    assert log[-1]["status"] == 400 and log[-1]["code"] == "CLIENT_DISCONNECTED"
+    assert log[-1]["bytes"] == 1002
+    assert app.state.service.in_flight == 0
+    sent = asgi_post(app, [], [{"type": "http.request", "body": b"", "more_body": False}])
+    assert sent[0]["status"] == 200       # the single slot is free again
