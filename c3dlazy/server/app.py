@@ -12,8 +12,10 @@ Endpoints
 
 Refusals carry ``{"error": {"code", "message"}}``: 400 ``BAD_MODE`` /
 ``BAD_CONTENT_LENGTH`` / ``CLIENT_DISCONNECTED``, 408 ``READ_TIMEOUT``, 413
-``UPLOAD_TOO_LARGE``, 503 ``BUSY`` (with ``Retry-After``). A body that was not
-read to its end is answered with ``Connection: close``.
+``UPLOAD_TOO_LARGE``, 503 ``BUSY`` (with ``Retry-After``). An answer given before
+the body ended (a refusal, a file refused early, the decode budget spent) is an
+:class:`EarlyAnswer`: sent at once with ``Connection: close``, then a bounded
+linger discards what is still arriving so the client can read it.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ from .. import __version__, verdict
 from .config import ServerConfig
 from .ingest import Ingest
 
-__all__ = ["AccessLog", "Service", "create_app", "json_line_writer"]
+__all__ = ["AccessLog", "EarlyAnswer", "Service", "create_app", "json_line_writer"]
 
 MODES = ("lenient", "strict")
 #: scope key under which a request's handler leaves its access-log fields
@@ -96,14 +98,64 @@ class Service:
             self.max_loop_lag = max(self.max_loop_lag, time.monotonic() - t0 - _LAG_TICK)
 
 
-def _refusal(status: int, code: str, message: str, log: dict[str, Any], *,
-             close: bool = False, headers: dict[str, str] | None = None) -> JSONResponse:
+class EarlyAnswer(JSONResponse):
+    """A response sent before the request body has arrived in full.
+
+    The answer goes out at once, complete (``Content-Length``, ``Connection: close``);
+    then the rest of the body is read and *discarded* for at most ``linger_bytes`` /
+    ``linger_seconds`` before the connection closes. Without that, closing a socket
+    with unread input makes the kernel reset the connection, and a client that writes
+    its whole body before reading (most HTTP libraries) would lose the answer. Nothing
+    lingered over is parsed or kept; the access log reports it as ``discarded``.
+    """
+
+    def __init__(self, content: Any, status_code: int, headers: dict[str, str],
+                 log: dict[str, Any], linger_bytes: int, linger_seconds: float) -> None:
+        super().__init__(content, status_code=status_code,
+                         headers={**headers, "connection": "close"})
+        self.log = log
+        self.linger_bytes = linger_bytes
+        self.linger_seconds = linger_seconds
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        await send({"type": "http.response.start", "status": self.status_code,
+                    "headers": self.raw_headers})
+        await send({"type": "http.response.body", "body": self.body, "more_body": True})
+        self.log["discarded"] = await _discard_body(receive, self.linger_bytes,
+                                                    self.linger_seconds)
+        await send({"type": "http.response.body", "body": b"", "more_body": False})
+
+
+async def _discard_body(receive: Receive, max_bytes: int, seconds: float) -> int:
+    discarded = 0
+    if max_bytes <= 0 or seconds <= 0:
+        return 0
+    with anyio.move_on_after(seconds):
+        while discarded < max_bytes:
+            message = await receive()
+            if message["type"] != "http.request":
+                break
+            discarded += len(message.get("body", b""))
+            if not message.get("more_body", False):
+                break
+    return discarded
+
+
+def _answer(content: Any, status: int, log: dict[str, Any], cfg: ServerConfig,
+            headers: dict[str, str] | None = None, linger: float | None = None) -> JSONResponse:
+    """``content`` as JSON; an :class:`EarlyAnswer` unless the body was read to its end
+    (or the client is gone)."""
+    if log.get("complete") or log.get("gone"):
+        return JSONResponse(content, status_code=status, headers=headers)
+    return EarlyAnswer(content, status, headers or {}, log, cfg.linger_bytes,
+                       cfg.linger_time if linger is None else linger)
+
+
+def _refusal(status: int, code: str, message: str, log: dict[str, Any], cfg: ServerConfig,
+             headers: dict[str, str] | None = None, linger: float | None = None) -> JSONResponse:
     log["code"] = code
-    hdrs = dict(headers or {})
-    if close:
-        hdrs["connection"] = "close"
-    return JSONResponse({"error": verdict.error_record(code, message)}, status_code=status,
-                        headers=hdrs)
+    return _answer({"error": verdict.error_record(code, message)}, status, log, cfg, headers,
+                   linger)
 
 
 def _declared_length(request: Request) -> int | None:
@@ -135,16 +187,17 @@ async def _read_body(request: Request, ingest: Ingest, svc: Service,
             return _refusal(408, "READ_TIMEOUT",
                             f"body not received within {cfg.read_timeout:g} s "
                             f"(or a gap over {cfg.gap_timeout:g} s) after {received} bytes",
-                            log, close=True)
+                            log, cfg, linger=min(1.0, cfg.linger_time))  # a slow client: briefly
         if message["type"] == "http.disconnect":
+            log["gone"] = True
             return _refusal(400, "CLIENT_DISCONNECTED",
-                            f"client went away after {received} bytes", log)
+                            f"client went away after {received} bytes", log, cfg)
         body = message.get("body", b"")
         received += len(body)
         log["bytes"] = received
         if received > cfg.max_upload:
             return _refusal(413, "UPLOAD_TOO_LARGE",
-                            f"body exceeds {cfg.max_upload} bytes", log, close=True)
+                            f"body exceeds {cfg.max_upload} bytes", log, cfg)
         await svc.feed(ingest, body)
         if not message.get("more_body", False):
             log["complete"] = True
@@ -160,18 +213,16 @@ async def _upload(request: Request, summary: bool) -> Response:
     log["mode"] = mode
     if mode not in MODES:
         return _refusal(400, "BAD_MODE", f"mode must be one of {MODES}, not {mode!r}", log,
-                        close=True)
+                        cfg)
     try:
         declared = _declared_length(request)
     except ValueError:
-        return _refusal(400, "BAD_CONTENT_LENGTH", "Content-Length is not a number", log,
-                        close=True)
+        return _refusal(400, "BAD_CONTENT_LENGTH", "Content-Length is not a number", log, cfg)
     if declared is not None and declared > cfg.max_upload:
         return _refusal(413, "UPLOAD_TOO_LARGE",
-                        f"Content-Length {declared} exceeds {cfg.max_upload} bytes", log,
-                        close=True)
+                        f"Content-Length {declared} exceeds {cfg.max_upload} bytes", log, cfg)
     if svc.in_flight >= cfg.concurrency:
-        return _refusal(503, "BUSY", f"{svc.in_flight} uploads in flight", log, close=True,
+        return _refusal(503, "BUSY", f"{svc.in_flight} uploads in flight", log, cfg,
                         headers={"retry-after": str(cfg.retry_after)})
     svc.in_flight += 1
     svc.requests += 1
@@ -187,8 +238,7 @@ async def _upload(request: Request, summary: bool) -> Response:
     record = ingest.summary_record() if summary else ingest.validation_record()
     log["verdict"] = record["verdict"]
     log["code"] = record["error"]["code"] if record["error"] else None
-    headers = {} if log.get("complete") else {"connection": "close"}
-    return JSONResponse(verdict.jsonable(record), headers=headers)
+    return _answer(verdict.jsonable(record), 200, log, cfg)
 
 
 async def validate_endpoint(request: Request) -> Response:
@@ -244,6 +294,7 @@ class AccessLog:
             self.sink({"ts": round(time.time(), 3), "method": scope["method"],
                        "path": scope["path"], "status": status,
                        "bytes": fields.get("bytes", 0),
+                       "discarded": fields.get("discarded", 0),
                        "seconds": round(time.perf_counter() - start, 6),
                        "verdict": fields.get("verdict"), "code": fields.get("code"),
                        "mode": fields.get("mode")})

@@ -48,6 +48,12 @@ class ServerConfig:
         Frames per decoded chunk (as ``c3dlazy validate --chunk``).
     retry_after:
         Seconds announced in the ``Retry-After`` header of a 503.
+    linger_bytes, linger_seconds:
+        After an answer given before the body ended, how much of the rest is read
+        and discarded (at most) before the connection closes, so that a client
+        that writes its whole body before reading still gets the answer; 0 closes
+        at once; ``linger_seconds`` defaults to ``read_timeout`` (the time the body
+        could have taken anyway). Never parsed, never kept.
     limits:
         The reader's :class:`~c3dlazy.Limits`.
     """
@@ -62,6 +68,8 @@ class ServerConfig:
     inline_bytes: int = 256 * 1024
     chunk_frames: int = 4096
     retry_after: int = 1
+    linger_bytes: int = 4 * MiB
+    linger_seconds: float | None = None
     limits: Limits = field(default_factory=Limits)
 
     def __post_init__(self) -> None:
@@ -69,7 +77,7 @@ class ServerConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"ServerConfig.{name} must be a positive int, not {value!r}")
-        for name in ("inline_bytes", "retry_after"):
+        for name in ("inline_bytes", "retry_after", "linger_bytes"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:
                 raise ValueError(f"ServerConfig.{name} must be a non-negative int, not {value!r}")
@@ -77,9 +85,17 @@ class ServerConfig:
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or isinstance(value, bool) or not value > 0:
                 raise ValueError(f"ServerConfig.{name} must be a positive number, not {value!r}")
+        if self.linger_seconds is not None and not self.linger_seconds >= 0:
+            raise ValueError(
+                f"ServerConfig.linger_seconds must be >= 0, not {self.linger_seconds!r}")
         if self.idle_timeout is not None and not self.idle_timeout > 0:
             raise ValueError(
                 f"ServerConfig.idle_timeout must be positive, not {self.idle_timeout!r}")
+
+    @property
+    def linger_time(self) -> float:
+        """Seconds an early answer waits for the rest of the body to drain."""
+        return self.read_timeout if self.linger_seconds is None else self.linger_seconds
 
     @property
     def gap_timeout(self) -> float:
@@ -93,6 +109,13 @@ def _megabytes(text: str) -> int:
     if not value > 0:
         raise argparse.ArgumentTypeError(f"must be a positive number of MB, not {text!r}")
     return max(1, int(value * MiB))
+
+
+def _non_negative_megabytes(text: str) -> int:
+    value = float(text)
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"must be a non-negative number of MB, not {text!r}")
+    return int(value * MiB)
 
 
 def _positive(text: str) -> float:
@@ -122,6 +145,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"decoding threads (default {d.workers})")
     parser.add_argument("--chunk", type=int, default=d.chunk_frames, metavar="FRAMES",
                         help=f"frames per decoded chunk (default {d.chunk_frames})")
+    parser.add_argument("--linger", type=_non_negative_megabytes, default=d.linger_bytes,
+                        metavar="MB", help="after an early answer, MiB of the remaining body "
+                        f"discarded before closing (default {d.linger_bytes // MiB}; 0: close at "
+                        "once)")
     parser.add_argument("--access-log", default="-", metavar="PATH",
                         help="file for the JSON access log, '-' for standard error")
 
@@ -131,4 +158,4 @@ def config_from_args(args: argparse.Namespace) -> ServerConfig:
     return ServerConfig(max_upload=args.max_upload, read_timeout=args.read_timeout,
                         idle_timeout=args.idle_timeout, concurrency=args.concurrency,
                         max_seconds=args.max_seconds, workers=args.workers,
-                        chunk_frames=args.chunk)
+                        chunk_frames=args.chunk, linger_bytes=args.linger)

@@ -1,0 +1,172 @@
+"""Load: 1000 uploads, 32 in flight, against the real service (uvicorn subprocess).
+
+The mix: real corpus files, structure-aware mutants of them (``fuzz.mutate``),
+truncated copies, a few oversized bodies, and some of the small ones sent in tiny
+pieces (1-64 bytes). Shown: every request is answered (200, 4xx or 503 only), the
+service's RSS stays under ``RSS_BOUND`` for the whole run, ``/healthz`` answers
+afterwards with nothing left in flight, the access log has one line per upload, and
+the records of a sample equal ``verdict.validate`` on the same bytes.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import random
+import threading
+import time
+
+import httpx
+import pytest
+
+pytest.importorskip("starlette")
+pytest.importorskip("uvicorn")
+
+from conftest import corpus_files, requires_corpus
+from serverkit import ServiceProcess, record_without_timing
+
+from c3dlazy import verdict
+from fuzz.mutate import mutate
+
+pytestmark = [pytest.mark.load, requires_corpus]
+
+MiB = 1024 * 1024
+UPLOADS = 1000
+IN_FLIGHT = 32
+CONCURRENCY = 24          # below IN_FLIGHT on purpose: the 503 path is part of the load
+MAX_UPLOAD_MB = 4
+#: Stated bound on the service's RSS during the run. Budget: interpreter + numpy +
+#: Starlette/uvicorn (~60 MB) plus, per admitted upload, at most the upload limit
+#: (4 MiB) buffered and about as much again decoded, times CONCURRENCY = 24:
+#: 60 + 24 * 8 = 252 MB, rounded up to 320 MB for allocator slack.
+RSS_BOUND = 320 * MiB
+SAMPLE = 150
+WALL_LIMIT = 150.0
+
+
+def build_inputs(rng: random.Random) -> list[tuple[str, bytes]]:
+    """(kind, bytes) for every upload, in sending order."""
+    real = [p.read_bytes() for p in corpus_files() if p.stat().st_size <= 1_300_000]
+    small = [d for d in real if len(d) <= 200_000]
+    tiny = [d for d in real if len(d) <= 48_000]
+    assert real and small and tiny
+    uploads: list[tuple[str, bytes]] = []
+    for _ in range(UPLOADS):
+        roll = rng.random()
+        if roll < 0.45:
+            uploads.append(("real", rng.choice(real)))
+        elif roll < 0.70:
+            uploads.append(("mutant", mutate(rng.choice(small), rng)[0]))
+        elif roll < 0.90:
+            d = rng.choice(real)
+            uploads.append(("truncated", d[:rng.randrange(1, len(d))]))
+        elif roll < 0.99:
+            d = rng.choice(tiny)
+            if rng.random() < 0.5:
+                d = d[:rng.randrange(1, len(d))]
+            uploads.append(("pieces", d))
+        else:
+            uploads.append(("oversize", rng.choice(small) + bytes(MAX_UPLOAD_MB * MiB)))
+    return uploads
+
+
+async def tiny_pieces(data: bytes, seed: int):
+    rng = random.Random(seed)
+    i = 0
+    while i < len(data):
+        n = rng.randint(1, 64)
+        yield data[i:i + n]
+        i += n
+
+
+class RssWatch(threading.Thread):
+    """Samples the service's RSS every 20 ms until stopped; keeps the maximum."""
+
+    def __init__(self, service: ServiceProcess) -> None:
+        super().__init__(daemon=True)
+        self.service = service
+        self.peak = service.rss()
+        self.samples = 0
+        self.halt = threading.Event()
+
+    def run(self) -> None:
+        while not self.halt.wait(0.02):
+            self.peak = max(self.peak, self.service.rss())
+            self.samples += 1
+
+
+@pytest.fixture(scope="module")
+def service(tmp_path_factory):
+    svc = ServiceProcess(tmp_path_factory.mktemp("load"), "--max-upload", str(MAX_UPLOAD_MB),
+                         "--read-timeout", "30", "--concurrency", str(CONCURRENCY),
+                         "--max-seconds", "20", "--workers", "2").start()
+    yield svc
+    svc.stop()
+
+
+async def send_all(url: str, uploads: list[tuple[str, bytes]]):
+    results: list[tuple[int, dict | None] | BaseException] = [None] * len(uploads)  # type: ignore
+    gate = asyncio.Semaphore(IN_FLIGHT)
+    limits = httpx.Limits(max_connections=IN_FLIGHT, max_keepalive_connections=IN_FLIGHT)
+    async with httpx.AsyncClient(base_url=url, timeout=60.0, limits=limits) as client:
+        async def one(i: int, kind: str, data: bytes) -> None:
+            async with gate:
+                content = tiny_pieces(data, i) if kind == "pieces" else data
+                try:
+                    r = await client.post("/v1/validate", params={"name": f"u{i}"},
+                                          content=content)
+                    results[i] = (r.status_code, r.json() if r.status_code == 200 else None)
+                except httpx.HTTPError as exc:
+                    results[i] = exc
+        await asyncio.wait_for(asyncio.gather(*(one(i, k, d)
+                                                for i, (k, d) in enumerate(uploads))),
+                               WALL_LIMIT)
+    return results
+
+
+def test_thousand_uploads_32_in_flight(service):
+    rng = random.Random(20261215)
+    uploads = build_inputs(rng)
+    logged = len(service.access_log())
+    watch = RssWatch(service)
+    watch.start()
+    started = time.monotonic()
+    try:
+        results = asyncio.run(send_all(service.url, uploads))
+    finally:
+        watch.halt.set()
+        watch.join(5)
+    elapsed = time.monotonic() - started
+
+    failures = [(i, uploads[i][0], r) for i, r in enumerate(results)
+                if not isinstance(r, tuple)]
+    assert failures == [], failures[:5]
+    statuses = [r[0] for r in results]
+    assert all(s == 200 or 400 <= s < 500 or s == 503 for s in statuses), set(statuses)
+    by_status = {s: statuses.count(s) for s in set(statuses)}
+    assert by_status.get(200, 0) >= UPLOADS // 2, by_status
+    for (kind, _), s in zip(uploads, statuses, strict=True):
+        if kind == "oversize":
+            assert s in (413, 503)
+
+    assert watch.peak < RSS_BOUND, (watch.peak / MiB, watch.samples)
+    health = service.health()
+    assert health["status"] == "ok" and health["in_flight"] == 0
+
+    entries = [e for e in service.wait_log(logged + UPLOADS + 1)[logged:] if e["method"] == "POST"]
+    assert len(entries) == UPLOADS
+    assert sorted(e["status"] for e in entries) == sorted(statuses)
+
+    # a sample of the answered uploads: the record equals the CLI's on the same bytes
+    answered = [i for i, s in enumerate(statuses) if s == 200]
+    sample = random.Random(7).sample(answered, min(SAMPLE, len(answered)))
+    mismatched = []
+    for i in sample:
+        expected = verdict.validate(uploads[i][1], mode="lenient")
+        expected = record_without_timing(json.loads(json.dumps(verdict.jsonable(expected))))
+        if record_without_timing(results[i][1]) != expected:
+            mismatched.append((i, uploads[i][0]))
+    assert mismatched == []
+    print(f"\n{UPLOADS} uploads in {elapsed:.1f} s, statuses {by_status}, "
+          f"peak RSS {watch.peak / MiB:.0f} MB ({watch.samples} samples), "
+          f"max loop lag {health['max_loop_lag_ms']:.0f} ms")
