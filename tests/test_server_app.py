@@ -18,7 +18,7 @@ from conftest import corpus_files, requires_corpus
 
 from c3dlazy import verdict
 from c3dlazy.server import ServerConfig, add_arguments, config_from_args, create_app
-from c3dlazy.server.app import Service
+from c3dlazy.server.app import WORKER_SLICES, Service
 
 MiB = 1024 * 1024
 
@@ -113,9 +113,12 @@ def test_large_bodies_are_sliced_and_decoded_off_the_event_loop(total):
     anyio.run(go)
     assert sum(size for _, size, _ in ingest.pieces) == total
     for offset, size, thread in ingest.pieces:
-        assert size <= cfg.slice_bytes
         on_loop = thread == loop_thread[0]
         assert on_loop == (offset + size <= cfg.inline_bytes), (offset, size)
+        # bounded steps: a slice on the loop, a bounded piece on a worker
+        assert size <= (cfg.slice_bytes if on_loop else WORKER_SLICES * cfg.slice_bytes)
+    if total > cfg.inline_bytes:
+        assert any(t != loop_thread[0] for _, _, t in ingest.pieces)
     assert (ingest.finished_on == loop_thread[0]) == (total <= cfg.inline_bytes)
 
 

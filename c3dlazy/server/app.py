@@ -46,6 +46,8 @@ MODES = ("lenient", "strict")
 #: scope key under which a request's handler leaves its access-log fields
 LOG_KEY = "c3dlazy.access"
 _LAG_TICK = 0.05
+#: a piece handed to the worker pool is at most this many slices
+WORKER_SLICES = 16
 
 
 class Service:
@@ -71,17 +73,19 @@ class Service:
         return self._limiter
 
     async def feed(self, ingest: Ingest, body: bytes) -> None:
-        """Feed ``body`` in slices of at most ``slice_bytes``; past ``inline_bytes`` of the
-        request, each slice is decoded on the worker pool."""
-        step = self.config.slice_bytes
-        for start in range(0, len(body), step):
-            piece = body[start:start + step]
-            if ingest.bytes_fed + len(piece) <= self.config.inline_bytes:
+        """Feed ``body``: on the event loop in slices of at most ``slice_bytes`` while the
+        request is within its first ``inline_bytes``, then on the worker pool in pieces of
+        at most ``WORKER_SLICES`` slices (one thread hop per piece)."""
+        cfg = self.config
+        view = memoryview(body)
+        while len(view) and not ingest.done:
+            if ingest.bytes_fed + min(len(view), cfg.slice_bytes) <= cfg.inline_bytes:
+                piece, view = view[:cfg.slice_bytes], view[cfg.slice_bytes:]
                 ingest.feed(piece)
             else:
+                step = WORKER_SLICES * cfg.slice_bytes
+                piece, view = view[:step], view[step:]
                 await anyio.to_thread.run_sync(ingest.feed, piece, limiter=self.limiter)
-            if ingest.done:
-                return
 
     async def finish(self, ingest: Ingest) -> None:
         """End the input; the flush of a large upload runs on the worker pool."""

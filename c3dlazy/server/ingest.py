@@ -60,7 +60,7 @@ class Ingest:
         """True once the record is settled (an error, or the input ended)."""
         return self.finished or self.error is not None
 
-    def feed(self, data: bytes) -> None:
+    def feed(self, data: bytes | memoryview) -> None:
         """Parse the next bytes of the body."""
         if self.done:
             return
