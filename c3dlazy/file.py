@@ -7,7 +7,7 @@ an array is sliced or a chunk is streamed.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, replace
 from types import MappingProxyType
 from typing import Any
@@ -32,10 +32,14 @@ from .errors import (
     TruncatedError,
     guard,
 )
+from .events import Events, events_dataframe, read_events
+from .forceplates import ForcePlatform, force_platforms
 from .header import BLOCK, Header, read_header
 from .layout import FrameLayout, resolve_layout
 from .limits import Limits
 from .parameters import Group, Parameter, ParameterIndex, walk_records
+from .pointtypes import MarkerView, PointTypes, read_point_types
+from .rotations import Rotations, read_rotations
 from .source import SourceLike, StreamSource, make_source
 from .unsigned import UnsignedEngine
 
@@ -260,6 +264,22 @@ class C3DFile:
         return list(self._cache["analog_labels"])
 
     # -- frame data ------------------------------------------------------------------------
+    @property
+    def read_cap(self) -> int:
+        """Bytes one read may materialise: :meth:`Limits.read_cap` of the data held.
+
+        With the default ``Limits.max_read_bytes=None`` it scales with the bytes of
+        the data section that exist, so ``np.asarray(f.points)`` of any complete file
+        works; for a non-seekable stream (size unknown) it is ``read_bytes_base``.
+        """
+        lay = self.layout
+        if lay.file_size is None or isinstance(self._source, StreamSource):
+            return self.limits.read_cap(None)
+        present = 0
+        if lay.data_start_block:
+            present = max(0, min(lay.file_size, lay.data_end) - lay.data_offset)
+        return self.limits.read_cap(present)
+
     def _check_open(self) -> None:
         if self._closed:
             raise C3DError("the file is closed", code="CLOSED", where=self.name)
@@ -294,7 +314,7 @@ class C3DFile:
             return arr
         lay, F, P = self.layout, self.layout.frame_count, self.layout.point_count
         S, A = lay.analog_samples_per_frame, lay.analog_channel_count
-        budget = self.limits.max_read_bytes
+        budget = self.read_cap
         dec = self._points
         empty_pts = P == 0
 
@@ -368,7 +388,7 @@ class C3DFile:
     def point_times(self) -> TimeAxis:
         """Seconds of each stored frame from the first stored frame (``i / POINT:RATE``)."""
         return TimeAxis("point_times", self.frame_count, self.point_rate,
-                        max_bytes=self.limits.max_read_bytes)
+                        max_bytes=self.read_cap)
 
     @property
     def analog_times(self) -> TimeAxis:
@@ -376,14 +396,15 @@ class C3DFile:
         # no channels, no samples: an empty axis (S alone is backed by no bytes at all)
         n = self.frame_count * self.analog_samples_per_frame if self.analog_channel_count else 0
         return TimeAxis("analog_times", n, self.analog_rate,
-                        max_bytes=self.limits.max_read_bytes)
+                        max_bytes=self.read_cap)
 
     @property
     def frame_numbers(self) -> np.ndarray:
         """Capture frame numbers ``first_frame + i`` (int64)."""
-        if self.frame_count * 8 > self.limits.max_read_bytes:   # a stream's count is unchecked
+        if self.frame_count * 8 > self.read_cap:   # a stream's count is unchecked
             raise LimitExceededError(f"{self.frame_count} frame numbers need "
-                                     f"{self.frame_count * 8} bytes, over max_read_bytes",
+                                     f"{self.frame_count * 8} bytes, over the read cap "
+                                     f"{self.read_cap}",
                                      code="LIMIT_READ_BYTES", where="frame_numbers")
         return np.arange(self.frame_count, dtype=np.int64) + self.first_frame
 
@@ -403,8 +424,8 @@ class C3DFile:
             return self._source.read_forward(self.layout.frame_offset(start),
                                              (stop - start) * self.layout.frame_bytes)
         n = (stop - start) * self.layout.frame_bytes
-        if n > self.limits.max_read_bytes:
-            raise LimitExceededError(f"{n} bytes requested, over max_read_bytes",
+        if n > self.read_cap:
+            raise LimitExceededError(f"{n} bytes requested, over the read cap {self.read_cap}",
                                      code="LIMIT_READ_BYTES", where="frames")
         return self._source.read(self.layout.frame_offset(start), n, f"frames {start}..{stop}")
 
@@ -450,7 +471,7 @@ class C3DFile:
             for lo in range(0, F, frames):
                 yield self._chunk(lo, np.zeros(min(frames, F - lo), dtype=self._reader.dtype))
             return
-        frames = max(1, min(frames, self.limits.max_read_bytes // max(1, lay.frame_bytes)))
+        frames = max(1, min(frames, self.read_cap // max(1, lay.frame_bytes)))
         stream = isinstance(self._source, StreamSource)
         if stream:
             self.calibration  # noqa: B018 - computed from buffered frames before they go
@@ -534,6 +555,57 @@ class C3DFile:
         units = self._index.strings("POINT:UNITS")
         return units[0] if units else ""
 
+    # -- derived views (each in its own module; parameters and lazy arrays only) ----------
+    @property
+    def events(self) -> Events:
+        """Header events and the ``EVENT`` group merged (:mod:`c3dlazy.events`)."""
+        if "events" not in self._cache:
+            self._cache["events"] = read_events(self, self._sink)
+        return self._cache["events"]
+
+    def events_dataframe(self):
+        """:attr:`events` as a pandas DataFrame (needs pandas)."""
+        return events_dataframe(self.events)
+
+    @property
+    def force_platforms(self) -> Sequence[ForcePlatform]:
+        """One :class:`~c3dlazy.forceplates.ForcePlatform` per plate, signals as stored
+        (``c3dlazy.forceplates.force_platforms(f, baseline=True)`` removes the ZERO baseline)."""
+        if "force_platforms" not in self._cache:
+            self._cache["force_platforms"] = force_platforms(self, self._sink)
+        return self._cache["force_platforms"]
+
+    @property
+    def rotations(self) -> Rotations | None:
+        """The ROTATION (6-DOF) section as a lazy (frames x RATIO, segments, 4, 4) array with
+        ``.valid`` and ``.reliability`` (:mod:`c3dlazy.rotations`); ``None`` without one."""
+        if "rotations" not in self._cache:
+            self._check_open()
+            self._cache["rotations"] = read_rotations(self, self._source, self._sink)
+        return self._cache["rotations"]
+
+    @property
+    def point_types(self) -> PointTypes:
+        """Marker, angle, force, moment, power or scalar per point (:mod:`c3dlazy.pointtypes`)."""
+        if "point_types" not in self._cache:
+            self._cache["point_types"] = read_point_types(self, self._sink)
+        return self._cache["point_types"]
+
+    @property
+    def markers(self) -> MarkerView:
+        """The marker-only columns of :attr:`points`, lazy: ``f.markers[a:b]`` reads frames a..b."""
+        types = self.point_types
+        cols = types.indices("marker")
+        return MarkerView(self.points, cols, [types.labels[i] for i in cols])
+
+    def to_dataframe(self, what: str = "points", frames: Any = None,
+                     labels: Any = None) -> Any:
+        """A pandas DataFrame of ``"points"``, ``"residuals"`` or ``"analogs"`` (needs the
+        ``[pandas]`` extra); reads only ``frames`` and decodes only ``labels``. See
+        :func:`c3dlazy.integrations.pandas.to_dataframe`."""
+        from .integrations.pandas import to_dataframe  # optional extra: imported on use
+        return to_dataframe(self, what, frames=frames, labels=labels)
+
     def __repr__(self) -> str:
         state = "closed " if self._closed else ""
         return (f"<{state}C3DFile {self.name!r} {self.processor}/{self.storage} "
@@ -541,6 +613,18 @@ class C3DFile:
                 f"analog={self.analog_channel_count}x{self.analog_samples_per_frame} "
                 f"rate={self.point_rate:g}Hz groups={len(self.groups)} "
                 f"params={len(self.parameters)} diagnostics={len(self._sink)}>")
+
+
+def _peek(src, size: int | None):
+    """At most one block of a source of known size, for the layout's padding rules."""
+    if size is None or isinstance(src, StreamSource):
+        return None
+
+    def peek(offset: int, n: int) -> bytes:
+        if not (0 <= n <= BLOCK and offset >= 0 and offset + n <= size):
+            raise ValueError(f"peek({offset}, {n}) outside the final block")
+        return bytes(src.read(offset, n, "block padding"))
+    return peek
 
 
 def open(source: SourceLike, mode: str = "strict", limits: Limits | None = None, *,
@@ -584,7 +668,8 @@ def open(source: SourceLike, mode: str = "strict", limits: Limits | None = None,
             header, fmt, psh = read_header(src, sink)
             index = _read_parameters(src, header, psh, fmt, sink, limits)
             size = src.size
-            layout, interp = resolve_layout(header, index, fmt, size, sink, limits, engine)
+            layout, interp = resolve_layout(header, index, fmt, size, sink, limits, engine,
+                                            peek=_peek(src, size))
             return C3DFile(src, owns, header, fmt, index, layout, interp, sink, engine,
                            limits, str(name))
     except C3DError:

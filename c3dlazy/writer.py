@@ -37,11 +37,17 @@ Data (5.1-5.5)
   means 0. Camera masks ``(F, P)`` are 0-127.
 * integer files also get ``ANALOG:FORMAT = "SIGNED"`` (unless the caller gives
   ``"UNSIGNED"``, which allows samples 0..65535).
-* analogs ``(F*S, A)`` are the **stored raw values**. Unless the caller gives
-  ``ANALOG:SCALE``/``OFFSET``/``GEN_SCALE`` in ``parameters``, the writer
-  stores ``SCALE = 1``, ``OFFSET = 0``, ``GEN_SCALE = 1`` so stored ==
-  calibrated. Integer storage rounds them to int16 (uint16 when
-  ``ANALOG:FORMAT = "UNSIGNED"``).
+* analogs ``(F*S, A)`` are **physical values** (what ``f.analogs`` returns);
+  stored = ``value / (SCALE[c] * GEN_SCALE) + OFFSET[c]`` (5.5). Float
+  storage: ``SCALE = 1``, ``OFFSET = 0``, ``GEN_SCALE = 1`` unless given
+  (``analog_scale=``, ``analog_offset=``, ``gen_scale=``). Integer storage:
+  :func:`write` picks per-channel SCALE/OFFSET so each channel uses the 16-bit
+  range (:mod:`c3dlazy.analog_encoding`); :class:`Writer` (which cannot see the
+  data in advance) needs ``analog_scale=``. Codes are int16 (uint16 when
+  ``ANALOG:FORMAT = "UNSIGNED"``); a value that is not finite or whose code
+  falls outside raises ``ValueError`` naming the channel and sample.
+  ``raw_analogs=True`` writes the given values as the stored codes/reals.
+  More than 255 channels continue in ``SCALE2``/``OFFSET2``... (8.1).
 
 Streaming
 ---------
@@ -62,6 +68,7 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
+from . import analog_encoding
 from .numbers import FORMATS, NumberFormat
 
 __all__ = ["GroupSpec", "HeaderEventSpec", "ParamSpec", "Writer", "copy", "write"]
@@ -76,6 +83,7 @@ _MANAGED = {
     ("POINT", "USED"), ("POINT", "FRAMES"), ("POINT", "DATA_START"), ("POINT", "SCALE"),
     ("POINT", "RATE"), ("POINT", "LONG_FRAMES"), ("POINT", "LABELS"),
     ("ANALOG", "USED"), ("ANALOG", "LABELS"),
+    ("ANALOG", "SCALE"), ("ANALOG", "OFFSET"), ("ANALOG", "GEN_SCALE"),
     ("TRIAL", "ACTUAL_START_FIELD"), ("TRIAL", "ACTUAL_END_FIELD"),
 }
 
@@ -392,7 +400,8 @@ class Writer:
                  events: Iterable[Any] | None = None, point_labels: Sequence[str] | None = None,
                  analog_labels: Sequence[str] | None = None, n_frames: int | None = None,
                  first_frame: int = 1, long_frames: bool = False, max_gap: int = 0,
-                 pad: bool = True) -> None:
+                 pad: bool = True, analog_scale: Any = None, analog_offset: Any = None,
+                 gen_scale: float | None = None, raw_analogs: bool = False) -> None:
         if processor not in FORMATS:
             raise ValueError(f"processor must be one of {sorted(FORMATS)}, not {processor!r}")
         if storage not in ("float", "int"):
@@ -450,6 +459,10 @@ class Writer:
         fmtp = self._user_value("ANALOG", "FORMAT")
         if isinstance(fmtp, str) and fmtp.strip().upper() == "UNSIGNED":
             self._analog_unsigned = True
+        self.raw_analogs = bool(raw_analogs)
+        self.analog_calibration = analog_encoding.resolve(
+            None, self.A, storage=storage, raw=self.raw_analogs, scale=analog_scale,
+            offset=analog_offset, gen_scale=gen_scale, unsigned=self._analog_unsigned)
 
         self.frames = 0
         self._closed = False
@@ -498,6 +511,7 @@ class Writer:
         first = self.first_frame
         last = first + frames - 1
         A = self.A
+        cal = self.analog_calibration
         std: dict[str, dict[str, Any]] = {
             "POINT": {
                 "USED": ParamSpec(np.int64(self.P), "int", "Number of points per frame", True),
@@ -517,9 +531,10 @@ class Writer:
                 "USED": ParamSpec(np.int64(A), "int", "Number of analog channels", True),
                 "RATE": ParamSpec(np.float32(self.analog_rate), "float",
                                   "Analog sample rate (Hz)", True),
-                "GEN_SCALE": ParamSpec(np.float32(1.0), "float", "General analog scale"),
-                "SCALE": ParamSpec(np.ones(A, np.float32), "float", "Analog channel scales"),
-                "OFFSET": ParamSpec(np.zeros(A, np.int64), "int", "Analog channel offsets"),
+                "GEN_SCALE": ParamSpec(np.float32(cal.gen_scale), "float",
+                                       "General analog scale"),
+                "SCALE": ParamSpec(cal.scale, "float", "Analog channel scales"),
+                "OFFSET": ParamSpec(cal.offset, "int", "Analog channel offsets"),
                 "UNITS": ParamSpec(["V"] * A, "char", "Analog units"),
                 "LABELS": ParamSpec(self._analog_labels, "char", "Analog labels"),
                 "DESCRIPTIONS": ParamSpec([""] * A, "char", "Analog descriptions"),
@@ -624,7 +639,7 @@ class Writer:
             an = np.asarray(analogs, dtype=np.float64)
             if an.shape != (n * S, A):
                 raise ValueError(f"analogs must have shape ({n * S}, {A}), not {an.shape}")
-            an = an.reshape(n, S * A)
+            an = self._stored_analogs(an).reshape(n, S * A)
         else:
             an = np.zeros((n, 0))
         if self.storage == "int":
@@ -635,19 +650,31 @@ class Writer:
             block = np.empty((n, P, 4), np.int64)
             block[..., :3] = q
             block[..., 3] = w4
-            aq = np.round(an)
-            lo, hi = (0, 65535) if self._analog_unsigned else (-32768, 32767)
-            if aq.size and (not np.all(np.isfinite(aq)) or aq.min() < lo or aq.max() > hi):
-                raise ValueError(f"integer analog samples must lie in {lo}..{hi}")
-            words = np.concatenate([block.reshape(n, 4 * P), aq.astype(np.int64)], axis=1)
+            words = np.concatenate([block.reshape(n, 4 * P), an.astype(np.int64)], axis=1)
             return _u16_bytes(self.fmt, words)
         block = np.empty((n, P, 4), np.float32)
         block[..., :3] = np.where(invalid[..., None], 0.0, pts)
         block[..., 3] = w4
-        if an.size and not np.all(np.isfinite(an)):
-            raise ValueError("analog samples must be finite")
         words = np.concatenate([block.reshape(n, 4 * P), an.astype(np.float32)], axis=1)
         return self.fmt.encode_reals(words)
+
+    def _stored_analogs(self, values: np.ndarray) -> np.ndarray:
+        """(n*S, A) caller values -> the values to store (codes for integer storage)."""
+        first = self.frames * self.S
+        analog_encoding.check_finite(values, first)
+        if not self.raw_analogs:
+            return analog_encoding.encode_physical(
+                values, self.analog_calibration, storage=self.storage,
+                unsigned=self._analog_unsigned, first_sample=first)
+        if self.storage == "float":
+            return values
+        lo, hi = (0, 65535) if self._analog_unsigned else (-32768, 32767)
+        bad = (values != np.round(values)) | (values < lo) | (values > hi)
+        if bad.any():
+            row, col = np.argwhere(bad)[0]
+            raise ValueError(f"raw analog channel {int(col)} sample {first + int(row)} is "
+                             f"{values[row, col]:g}; integer codes must be integers in {lo}..{hi}")
+        return values
 
     def write_frames(self, points: Any = None, residuals: Any = None, camera_masks: Any = None,
                      analogs: Any = None) -> int:
@@ -696,6 +723,17 @@ class Writer:
         self.close()
 
 
+def _user_format(parameters: Mapping[str, Any] | None) -> Any:
+    """The caller's ``ANALOG:FORMAT`` value (or None), looked up case-insensitively."""
+    for gname, g in (parameters or {}).items():
+        if gname.upper() == "ANALOG":
+            params = g.params if isinstance(g, GroupSpec) else g
+            for pname, v in params.items():
+                if pname.upper() == "FORMAT":
+                    return v.value if isinstance(v, ParamSpec) else v
+    return None
+
+
 def _chunk_frames(frame_values: int, target_bytes: int = 8 << 20) -> int:
     return max(1, target_bytes // max(1, frame_values * 8))
 
@@ -705,14 +743,23 @@ def write(target: Any, points: Any = None, *, residuals: Any = None, camera_mask
           analog_labels: Sequence[str] | None = None, point_rate: float,
           analog_rate: float | None = None, storage: str = "float", scale: float | None = None,
           processor: str = "intel", parameters: Mapping[str, Any] | None = None,
-          events: Iterable[Any] | None = None, **options: Any) -> None:
+          events: Iterable[Any] | None = None, analog_scale: Any = None,
+          analog_offset: Any = None, gen_scale: float | None = None, raw_analogs: bool = False,
+          **options: Any) -> None:
     """Write a whole capture. See the module documentation for the encoding rules.
 
     ``points`` ``(F, P, 3)`` (NaN = invalid; may be ``None`` for analog-only
-    files), ``analogs`` ``(F*S, A)`` stored values. Integer storage without a
-    ``scale`` picks ``max|x| / 32000``. Extra ``options`` go to :class:`Writer`
+    files), ``analogs`` ``(F*S, A)`` physical values (what ``f.analogs``
+    returns; stored codes with ``raw_analogs=True``). Integer storage without a
+    ``scale`` picks ``max|x| / 32000``; without ``analog_scale`` it picks
+    per-channel ``ANALOG:SCALE``/``OFFSET`` from the data
+    (:mod:`c3dlazy.analog_encoding`). Extra ``options`` go to :class:`Writer`
     (``first_frame``, ``long_frames``, ``max_gap``, ``pad``,
     ``analog_samples_per_frame``).
+
+    Raises ``ValueError``/``TypeError`` for arguments the format cannot hold
+    (wrong shapes, values out of range, non-finite analog values with integer
+    storage - naming the channel and sample).
     """
     pts = None if points is None else np.asarray(points)
     an = None if analogs is None else np.asarray(analogs)
@@ -743,11 +790,23 @@ def write(target: Any, points: Any = None, *, residuals: Any = None, camera_mask
         m = float(np.nanmax(np.abs(np.where(np.isfinite(pts), pts, np.nan)))) \
             if pts is not None and pts.size and np.isfinite(pts).any() else 0.0
         scale = m / 32000.0 if m > 0 else 0.1
+    unsigned = isinstance(_user_format(parameters), str) and \
+        _user_format(parameters).strip().upper() == "UNSIGNED"
+    cal = analog_encoding.resolve(
+        None if an is None else np.asarray(an, dtype=np.float64), A, storage=storage,
+        raw=raw_analogs, scale=analog_scale, offset=analog_offset, gen_scale=gen_scale,
+        unsigned=unsigned)
+    rot = _Rotations.make(options, F, point_rate, FORMATS.get(processor))
+    if rot is not None:
+        parameters = rot.group(parameters)
     with Writer(target, n_points=P, n_analog=A, analog_samples_per_frame=S,
                 analog_rate=analog_rate, point_rate=point_rate, storage=storage, scale=scale,
                 processor=processor, parameters=parameters, events=events,
                 point_labels=point_labels, analog_labels=analog_labels, n_frames=F,
-                **options) as w:
+                analog_scale=cal.scale, analog_offset=cal.offset, gen_scale=cal.gen_scale,
+                raw_analogs=raw_analogs, **options) as w:
+        if rot is not None:
+            rot.place(w, F)          # before close() rewrites the parameter section
         step = _chunk_frames(4 * P + A * w.S)
         for i in range(0, F, step):
             j = min(F, i + step)
@@ -755,6 +814,83 @@ def write(target: Any, points: Any = None, *, residuals: Any = None, camera_mask
                            None if residuals is None else np.asarray(residuals)[i:j],
                            None if camera_masks is None else np.asarray(camera_masks)[i:j],
                            None if an is None else an[i * w.S:j * w.S])
+
+
+    if rot is not None:
+        rot.append(target)
+
+
+class _Rotations:
+    """``write(..., rotations=(F x ratio, R, 4, 4), rotation_ratio=1, rotation_reliability=
+    (F x ratio, R), rotation_labels=[...])``: the ROTATION section (C3D-FORMAT.md 5.9) after
+    the data, at the next block; a matrix with a NaN is stored invalid (reliability -1)."""
+
+    def __init__(self, values: bytes, R: int, ratio: int, rate: float, labels: list[str],
+                 frames: int) -> None:
+        self.values, self.R, self.ratio, self.labels = values, R, ratio, labels
+        self.rate, self.frames = rate, frames
+        self.start = ParamSpec(0, "int")
+        self.block = 0
+
+    @classmethod
+    def make(cls, options: dict, F: int, point_rate: float,
+             fmt: NumberFormat | None) -> _Rotations | None:
+        m = options.pop("rotations", None)
+        ratio = int(options.pop("rotation_ratio", 1))
+        rel = options.pop("rotation_reliability", None)
+        labels = options.pop("rotation_labels", None)
+        if m is None or fmt is None:
+            return None
+        m = np.asarray(m, dtype=np.float64)
+        if ratio < 1 or m.ndim != 4 or m.shape[2:] != (4, 4) or m.shape[0] != F * ratio:
+            raise ValueError(f"rotations must have shape ({F} x rotation_ratio, R, 4, 4), "
+                             f"not {m.shape}")
+        ok = np.isfinite(m).all(axis=(2, 3))
+        rel = np.where(ok, 0.0, -1.0) if rel is None else np.asarray(rel, dtype=np.float64)
+        if rel.shape != m.shape[:2]:
+            raise ValueError(f"rotation_reliability must have shape {m.shape[:2]}")
+        rel = np.where(ok, rel, -1.0)
+        cols = np.where(ok[..., None, None], m, 0.0).transpose(0, 1, 3, 2)  # column-major
+        vals = np.concatenate([cols.reshape(m.shape[0], m.shape[1], 16), rel[..., None]], -1)
+        R = m.shape[1]
+        names = [f"R{i + 1:03d}" for i in range(R)] if labels is None else list(labels)
+        return cls(fmt.encode_reals(vals.astype(np.float32).reshape(-1)), R, ratio,
+                   point_rate * ratio, names, F)
+
+    def group(self, parameters: Mapping[str, Any] | None) -> dict[str, Any]:
+        out = dict(parameters or {})
+        out["ROTATION"] = {"USED": ParamSpec(self.R, "int"), "DATA_START": self.start,
+                           "RATE": float(self.rate), "RATIO": ParamSpec(self.ratio, "int"),
+                           "FRAMES": ParamSpec(self.frames, "int"),
+                           "LABELS": list(self.labels) or [""]}
+        return out
+
+    def place(self, w: Writer, F: int) -> None:
+        if not w._seekable:
+            raise ValueError("rotations need a seekable target")
+        fb = (4 * w.P + w.A * w.S) * (2 if w.storage == "int" else 4)
+        self.block = w.data_start + -(-(F * fb) // BLOCK)
+        if self.block > 65535:
+            raise ValueError("the rotation section would start beyond block 65535")
+        self.start.value = self.block if self.block < 32768 else self.block - 65536
+
+    def append(self, target: Any) -> None:
+        at = (self.block - 1) * BLOCK
+        if isinstance(target, (str, os.PathLike)):
+            with open(target, "r+b") as fh:
+                self._write(fh, at)
+        else:
+            self._write(target, at)
+
+    def _write(self, fh: Any, at: int) -> None:
+        end = fh.seek(0, os.SEEK_END)
+        if end < at:
+            fh.write(b"\0" * (at - end))
+        fh.seek(at)
+        fh.write(self.values)
+        pad = -len(self.values) % BLOCK
+        fh.write(b"\0" * pad)
+        fh.flush()
 
 
 # -- copy ----------------------------------------------------------------------------------
