@@ -9,13 +9,17 @@ shared machine):
   service (uvicorn subprocess on 127.0.0.1), with 1 client and with ``--clients`` in
   flight;
 * MB/s for one large upload (a synthetic file of ``--mb`` MB written with
-  ``c3dlazy.Writer``): in-process ``verdict.validate(path)`` versus streaming the file
-  to the service (httpx, 1 MiB pieces).
+  ``c3dlazy.Writer``): in-process ``verdict.validate(path)`` (and ``PushReader`` fed
+  the same bytes, the parser the service runs) versus streaming the file to the
+  service (httpx, 1 MiB pieces).
+
+Rounds alternate in-process and service runs so that a change in the machine's load
+hits both; medians are reported.
 
 Every record of the service is also checked against the in-process one (minus file
 and seconds), so a fast wrong answer cannot pass.
 
-    python benchmarks/bench_server.py [--seconds 8] [--mb 256] [--clients 8] [--small-kb 200]
+    python benchmarks/bench_server.py [--seconds 3] [--rounds 3] [--mb 256] [--clients 8]
 """
 
 from __future__ import annotations
@@ -36,7 +40,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path[:0] = [str(REPO), str(REPO / "tests")]
 
 from conftest import corpus_files  # noqa: E402
-from serverkit import ServiceProcess, record_without_timing  # noqa: E402
+from serverkit import OneWayStream, ServiceProcess, record_without_timing  # noqa: E402
 
 import c3dlazy  # noqa: E402
 from c3dlazy import verdict  # noqa: E402
@@ -119,9 +123,26 @@ def peak_rss(pid: int) -> int:
     return 0
 
 
+def push_rate(path: Path, piece: int = 65536) -> float:
+    """MB/s of ``PushReader`` fed the file in ``piece``-byte pieces, in-process."""
+    data = path.read_bytes()
+    start = time.perf_counter()
+    r = c3dlazy.PushReader(mode="lenient")
+    for i in range(0, len(data), piece):
+        r.feed(data[i:i + piece])
+    r.close()
+    return len(data) / MiB / (time.perf_counter() - start)
+
+
+def median(values: list[float]) -> float:
+    return sorted(values)[len(values) // 2]
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--seconds", type=float, default=8.0, help="time per small-file run")
+    ap.add_argument("--seconds", type=float, default=3.0, help="time per small-file run")
+    ap.add_argument("--rounds", type=int, default=3,
+                    help="alternating in-process/service rounds (medians are reported)")
     ap.add_argument("--mb", type=int, default=256, help="size of the large file")
     ap.add_argument("--clients", type=int, default=8, help="uploads in flight")
     ap.add_argument("--small-kb", type=int, default=200, help="largest 'small' corpus file")
@@ -132,7 +153,8 @@ def main(argv: list[str] | None = None) -> int:
     if not small:
         print("no corpus files found (../shared/corpus or $C3DLAZY_CORPUS)")
         return 1
-    expected = {p: plain(verdict.validate(str(p))) for p in small}
+    # the service reads a stream: its records are those of the CLI on the same byte stream
+    expected = {p: plain(verdict.validate(OneWayStream(p.read_bytes()))) for p in small}
     work = Path(tempfile.mkdtemp(prefix="bench_server_", dir=args.dir))
     big = work / "large.c3d"
     svc = ServiceProcess(work, "--max-upload", str(args.mb * 2), "--concurrency",
@@ -140,26 +162,38 @@ def main(argv: list[str] | None = None) -> int:
                          "--max-seconds", "600")
     try:
         svc.start()
-        mean_kb = sum(p.stat().st_size for p in small) / len(small) / 1024
-        print(f"small files: {len(small)} corpus files <= {args.small_kb} KB "
-              f"(mean {mean_kb:.0f} KB), {args.seconds:g} s per run")
-        base = in_process_rate(small, args.seconds)
-        one = service_rate(svc.url, small, args.seconds, 1, expected)
-        many = service_rate(svc.url, small, args.seconds, args.clients, expected)
-        print(f"  in-process verdict.validate : {base:8.1f} validations/s")
-        print(f"  service, 1 client           : {one:8.1f} validations/s  ratio {one / base:.2f}")
-        print(f"  service, {args.clients} in flight       : {many:8.1f} validations/s  "
-              f"ratio {many / base:.2f}")
-
         write_large(big, args.mb)
+        with open(big, "rb") as fh:
+            streamed = plain(verdict.validate(OneWayStream(fh.read())))
         size = big.stat().st_size / MiB
-        start = time.perf_counter()
-        rec = verdict.validate(str(big))
-        base_mbs = size / (time.perf_counter() - start)
-        up = upload_rate(svc.url, big, plain(rec))
-        print(f"large upload: {size:.0f} MB, {rec['frames']} frames")
-        print(f"  in-process verdict.validate : {base_mbs:8.1f} MB/s")
-        print(f"  service (streamed upload)   : {up:8.1f} MB/s  ratio {up / base_mbs:.2f}")
+        rows: dict[str, list[float]] = {k: [] for k in
+                                        ("base", "one", "many", "big_base", "big_push", "big_up")}
+        for _ in range(args.rounds):      # alternate, so a change in machine load hits both
+            rows["base"].append(in_process_rate(small, args.seconds))
+            rows["one"].append(service_rate(svc.url, small, args.seconds, 1, expected))
+            rows["many"].append(service_rate(svc.url, small, args.seconds, args.clients,
+                                             expected))
+            start = time.perf_counter()
+            verdict.validate(str(big))
+            rows["big_base"].append(size / (time.perf_counter() - start))
+            rows["big_push"].append(push_rate(big))
+            rows["big_up"].append(upload_rate(svc.url, big, streamed))
+        m = {k: median(v) for k, v in rows.items()}
+        mean_kb = sum(p.stat().st_size for p in small) / len(small) / 1024
+        print(f"small files: {len(small)} corpus files <= {args.small_kb} KB (mean "
+              f"{mean_kb:.0f} KB); medians of {args.rounds} rounds of {args.seconds:g} s")
+        print(f"  in-process verdict.validate(path) : {m['base']:8.1f} validations/s")
+        print(f"  service, 1 client                 : {m['one']:8.1f} validations/s  "
+              f"ratio {m['one'] / m['base']:.2f}")
+        print(f"  service, {args.clients} in flight             : {m['many']:8.1f} "
+              f"validations/s  ratio {m['many'] / m['base']:.2f}")
+        print(f"large upload: {size:.0f} MB, {streamed['frames']} frames")
+        print(f"  in-process verdict.validate(path) : {m['big_base']:8.1f} MB/s")
+        print(f"  in-process PushReader, 64 KiB     : {m['big_push']:8.1f} MB/s  "
+              f"ratio {m['big_push'] / m['big_base']:.2f}")
+        print(f"  service (streamed upload)         : {m['big_up']:8.1f} MB/s  "
+              f"ratio {m['big_up'] / m['big_base']:.2f} (to PushReader in-process "
+              f"{m['big_up'] / m['big_push']:.2f})")
         health = svc.health()
         print(f"  service: longest event-loop stall {health['max_loop_lag_ms']:.0f} ms, "
               f"peak RSS {peak_rss(svc.pid) / MiB:.0f} MB")

@@ -9,6 +9,7 @@ well-behaved client library cannot. Every wait here is bounded.
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import os
 import select
@@ -227,6 +228,26 @@ def raw_upload(port: int, path: str, pieces: Iterable[bytes], *, length: int | N
 def pieces_of(data: bytes, size: int) -> Iterator[bytes]:
     for i in range(0, len(data), size):
         yield data[i:i + size]
+
+
+class OneWayStream(io.RawIOBase):
+    """``data`` as a non-seekable binary stream (what ``c3dlazy validate -`` reads)."""
+
+    def __init__(self, data: bytes) -> None:
+        self._data = memoryview(data)
+        self._pos = 0
+
+    def readable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return False
+
+    def readinto(self, b) -> int:  # type: ignore[override]
+        n = min(len(b), len(self._data) - self._pos)
+        b[:n] = self._data[self._pos:self._pos + n]
+        self._pos += n
+        return n
 
 
 def record_without_timing(record: dict) -> dict:

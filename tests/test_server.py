@@ -2,7 +2,12 @@
 
 One service for the module (``--max-upload 8 --read-timeout 3 --idle-timeout 1.5
 --concurrency 8``); expected records come from ``verdict.validate`` /
-``verdict.summarise`` on the same files in this process, never from the server.
+``verdict.summarise`` on the same bytes in this process, never from the server.
+
+The reference is the CLI reading the same bytes as a stream (``c3dlazy validate -
+--json < FILE``): an upload is a stream, and where only the file size can settle a
+question (bytes after the last frame, a frame count the file cannot hold) a reader
+of a stream answers differently from one that maps the file (see README, Server).
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ pytest.importorskip("uvicorn")
 
 from conftest import corpus_files, corpus_id, requires_corpus
 from serverkit import (
+    OneWayStream,
     ServiceProcess,
     pieces_of,
     raw_upload,
@@ -38,6 +44,11 @@ CONCURRENCY = 8
 def plain(record: dict) -> dict:
     """The record as it travels in JSON, without file/seconds."""
     return record_without_timing(json.loads(json.dumps(verdict.jsonable(record))))
+
+
+def cli_record(data: bytes, mode: str = "lenient") -> dict:
+    """``c3dlazy validate - --json`` on ``data`` (without file/seconds)."""
+    return plain(verdict.validate(OneWayStream(data), mode=mode))
 
 
 @pytest.fixture(scope="module")
@@ -76,25 +87,30 @@ def test_healthz(client):
 def test_every_corpus_file_gives_the_cli_record(client, mode):
     files = corpus_files()
     assert files
-    mismatched = []
+    mismatched, differs_from_mapped = [], []
     for p in files:
-        expected = plain(verdict.validate(str(p), mode=mode))
-        r = client.post("/v1/validate", params={"mode": mode, "name": p.name},
-                        content=p.read_bytes())
+        data = p.read_bytes()
+        expected = cli_record(data, mode)
+        r = client.post("/v1/validate", params={"mode": mode, "name": p.name}, content=data)
         assert r.status_code == 200, (corpus_id(p), r.text[:300])
         got = r.json()
         assert got["file"] == p.name
         if record_without_timing(got) != expected:
             mismatched.append(corpus_id(p))
+        if record_without_timing(got) != plain(verdict.validate(str(p), mode=mode)):
+            differs_from_mapped.append(corpus_id(p))
     assert mismatched == []
+    print(f"\n{mode}: {len(differs_from_mapped)} of {len(files)} records differ from "
+          f"'c3dlazy validate FILE' (mapped): {differs_from_mapped[:5]} ...")
 
 
 @requires_corpus
 def test_every_corpus_file_gives_the_summarise_record(client):
     mismatched = []
     for p in corpus_files():
-        expected = plain(verdict.summarise(str(p)))
-        r = client.post("/v1/summary", content=p.read_bytes())
+        data = p.read_bytes()
+        expected = plain(verdict.summarise(OneWayStream(data)))
+        r = client.post("/v1/summary", content=data)
         assert r.status_code == 200, (corpus_id(p), r.text[:300])
         if record_without_timing(r.json()) != expected:
             mismatched.append(corpus_id(p))
@@ -108,7 +124,7 @@ def test_upload_sent_in_tiny_pieces_gives_the_same_record(service):
     answer = raw_upload(service.port, "/v1/validate?mode=strict", pieces_of(data, 7),
                         length=len(data))
     assert answer.status == 200, answer
-    assert record_without_timing(answer.json()) == plain(verdict.validate(str(p), mode="strict"))
+    assert record_without_timing(answer.json()) == cli_record(data, "strict")
 
 
 # ---------------------------------------------------------------------------------- size
@@ -176,7 +192,7 @@ def _slow_client(port: int, data: bytes, out: list, index: int) -> None:
 def test_slow_clients_are_cut_at_the_read_timeout_while_others_complete(service, client):
     p = small_corpus_file()
     data = p.read_bytes()
-    expected = plain(verdict.validate(str(p)))
+    expected = cli_record(data)
     answers: list = [None] * 3
     threads = [threading.Thread(target=_slow_client, args=(service.port, data, answers, i))
                for i in range(len(answers))]
@@ -273,7 +289,7 @@ def test_clients_that_disconnect_mid_upload_leave_no_leak(service, client):
     assert rss_max - rss0 < 48 * MiB, (rss0, rss_max)
     r = client.post("/v1/validate", content=data)
     assert r.status_code == 200
-    assert record_without_timing(r.json()) == plain(verdict.validate(str(p)))
+    assert record_without_timing(r.json()) == cli_record(data)
 
 
 def test_access_log_has_one_json_line_per_request(service, client):

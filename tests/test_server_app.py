@@ -18,7 +18,7 @@ from conftest import corpus_files, requires_corpus
 
 from c3dlazy import verdict
 from c3dlazy.server import ServerConfig, add_arguments, config_from_args, create_app
-from c3dlazy.server.app import WORKER_SLICES, Service
+from c3dlazy.server.app import BodyFeeder, Service
 
 MiB = 1024 * 1024
 
@@ -97,18 +97,22 @@ class RecordingIngest:
 
 @pytest.mark.parametrize("total", [10_000, 3 * MiB + 17])
 def test_large_bodies_are_sliced_and_decoded_off_the_event_loop(total):
-    cfg = ServerConfig(slice_bytes=64 * 1024, inline_bytes=256 * 1024, workers=2)
-    svc = Service(cfg)
+    cfg = ServerConfig(slice_bytes=64 * 1024, inline_bytes=256 * 1024, worker_bytes=300_000,
+                       workers=2)
     ingest = RecordingIngest()
+    feeder = BodyFeeder(Service(cfg), ingest)
     loop_thread: list[int] = []
+    messages = [100_000, 70_000, 1, MiB + 5]          # as a server hands them over
 
     async def go():
         loop_thread.append(threading.get_ident())
-        # one body chunk of 1 MiB + 5, then the rest in one piece
-        first = min(total, MiB + 5)
-        await svc.feed(ingest, bytes(first))
-        await svc.feed(ingest, bytes(total - first))
-        await svc.finish(ingest)
+        left = total
+        for size in messages:
+            n = min(size, left)
+            await feeder.push(bytes(n))
+            left -= n
+        await feeder.push(bytes(left))
+        await feeder.finish()
 
     anyio.run(go)
     assert sum(size for _, size, _ in ingest.pieces) == total
@@ -116,7 +120,7 @@ def test_large_bodies_are_sliced_and_decoded_off_the_event_loop(total):
         on_loop = thread == loop_thread[0]
         assert on_loop == (offset + size <= cfg.inline_bytes), (offset, size)
         # bounded steps: a slice on the loop, a bounded piece on a worker
-        assert size <= (cfg.slice_bytes if on_loop else WORKER_SLICES * cfg.slice_bytes)
+        assert size <= (cfg.slice_bytes if on_loop else cfg.worker_bytes)
     if total > cfg.inline_bytes:
         assert any(t != loop_thread[0] for _, _, t in ingest.pieces)
     assert (ingest.finished_on == loop_thread[0]) == (total <= cfg.inline_bytes)

@@ -5,7 +5,7 @@ truncated copies, a few oversized bodies, and some of the small ones sent in tin
 pieces (1-64 bytes). Shown: every request is answered (200, 4xx or 503 only), the
 service's RSS stays under ``RSS_BOUND`` for the whole run, ``/healthz`` answers
 afterwards with nothing left in flight, the access log has one line per upload, and
-the records of a sample equal ``verdict.validate`` on the same bytes.
+the records of a sample equal the CLI's (``verdict.validate``) on the same byte stream.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ pytest.importorskip("starlette")
 pytest.importorskip("uvicorn")
 
 from conftest import corpus_files, requires_corpus
-from serverkit import ServiceProcess, record_without_timing
+from serverkit import OneWayStream, ServiceProcess, record_without_timing
 
 from c3dlazy import verdict
 from fuzz.mutate import mutate
@@ -162,7 +162,7 @@ def test_thousand_uploads_32_in_flight(service):
     sample = random.Random(7).sample(answered, min(SAMPLE, len(answered)))
     mismatched = []
     for i in sample:
-        expected = verdict.validate(uploads[i][1], mode="lenient")
+        expected = verdict.validate(OneWayStream(uploads[i][1]), mode="lenient")
         expected = record_without_timing(json.loads(json.dumps(verdict.jsonable(expected))))
         if record_without_timing(results[i][1]) != expected:
             mismatched.append((i, uploads[i][0]))

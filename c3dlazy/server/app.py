@@ -40,14 +40,13 @@ from .. import __version__, verdict
 from .config import ServerConfig
 from .ingest import Ingest
 
-__all__ = ["AccessLog", "EarlyAnswer", "Service", "create_app", "json_line_writer"]
+__all__ = ["AccessLog", "BodyFeeder", "EarlyAnswer", "Service", "create_app",
+           "json_line_writer"]
 
 MODES = ("lenient", "strict")
 #: scope key under which a request's handler leaves its access-log fields
 LOG_KEY = "c3dlazy.access"
 _LAG_TICK = 0.05
-#: a piece handed to the worker pool is at most this many slices
-WORKER_SLICES = 16
 
 
 class Service:
@@ -72,34 +71,52 @@ class Service:
             self._limiter = anyio.CapacityLimiter(self.config.workers)
         return self._limiter
 
-    async def feed(self, ingest: Ingest, body: bytes) -> None:
-        """Feed ``body``: on the event loop in slices of at most ``slice_bytes`` while the
-        request is within its first ``inline_bytes``, then on the worker pool in pieces of
-        at most ``WORKER_SLICES`` slices (one thread hop per piece)."""
-        cfg = self.config
-        view = memoryview(body)
-        while len(view) and not ingest.done:
-            if ingest.bytes_fed + min(len(view), cfg.slice_bytes) <= cfg.inline_bytes:
-                piece, view = view[:cfg.slice_bytes], view[cfg.slice_bytes:]
-                ingest.feed(piece)
-            else:
-                step = WORKER_SLICES * cfg.slice_bytes
-                piece, view = view[:step], view[step:]
-                await anyio.to_thread.run_sync(ingest.feed, piece, limiter=self.limiter)
-
-    async def finish(self, ingest: Ingest) -> None:
-        """End the input; the flush of a large upload runs on the worker pool."""
-        if ingest.bytes_fed <= self.config.inline_bytes:
-            ingest.finish()
-        else:
-            await anyio.to_thread.run_sync(ingest.finish, limiter=self.limiter)
-
     async def watch_loop(self) -> None:
         """Record the longest time the event loop failed to wake a sleeping task."""
         while True:
             t0 = time.monotonic()
             await anyio.sleep(_LAG_TICK)
             self.max_loop_lag = max(self.max_loop_lag, time.monotonic() - t0 - _LAG_TICK)
+
+
+class BodyFeeder:
+    """Moves one request's body into its :class:`Ingest`, never holding the loop long.
+
+    The first ``inline_bytes`` are parsed on the event loop in slices of at most
+    ``slice_bytes`` (a tiny or junk upload pays no thread hop). The rest goes to the
+    worker pool as it arrives, one hop per body message (split at ``worker_bytes``):
+    while a worker parses one message the server keeps reading the next from the
+    socket, which is faster than gathering bigger pieces (measured, bench_server.py).
+    """
+
+    def __init__(self, svc: Service, ingest: Ingest) -> None:
+        self.svc = svc
+        self.ingest = ingest
+
+    def __repr__(self) -> str:
+        return f"<BodyFeeder for {self.ingest!r}>"
+
+    async def push(self, body: bytes) -> None:
+        """Parse the next body message."""
+        cfg, ingest = self.svc.config, self.ingest
+        view = memoryview(body)
+        while len(view) and not ingest.done:
+            if ingest.bytes_fed + min(len(view), cfg.slice_bytes) <= cfg.inline_bytes:
+                piece, view = view[:cfg.slice_bytes], view[cfg.slice_bytes:]
+                ingest.feed(piece)
+            else:
+                piece, view = view[:cfg.worker_bytes], view[cfg.worker_bytes:]
+                await self._on_worker(ingest.feed, piece)
+
+    async def finish(self) -> None:
+        """End of the body: flush the reader (on the worker pool past ``inline_bytes``)."""
+        if self.ingest.bytes_fed <= self.svc.config.inline_bytes:
+            self.ingest.finish()
+        else:
+            await self._on_worker(self.ingest.finish)
+
+    async def _on_worker(self, call: Callable[..., None], *args: Any) -> None:
+        await anyio.to_thread.run_sync(call, *args, limiter=self.svc.limiter)
 
 
 class EarlyAnswer(JSONResponse):
@@ -177,6 +194,7 @@ async def _read_body(request: Request, ingest: Ingest, svc: Service,
     """Stream the body into ``ingest`` until it ends or ``ingest`` is settled; a refusal
     when the client is too slow, too big or gone."""
     cfg = svc.config
+    feeder = BodyFeeder(svc, ingest)
     waited = 0.0
     received = 0
     while not ingest.done:
@@ -202,10 +220,10 @@ async def _read_body(request: Request, ingest: Ingest, svc: Service,
         if received > cfg.max_upload:
             return _refusal(413, "UPLOAD_TOO_LARGE",
                             f"body exceeds {cfg.max_upload} bytes", log, cfg)
-        await svc.feed(ingest, body)
+        await feeder.push(body)
         if not message.get("more_body", False):
             log["complete"] = True
-            await svc.finish(ingest)
+            await feeder.finish()
     return None
 
 

@@ -38,12 +38,14 @@ class ServerConfig:
         ``invalid`` with code ``TIME_LIMIT`` and the rest is not read.
     workers:
         Threads decoding large uploads (numpy releases the GIL while converting).
-    slice_bytes:
-        The largest piece handed to the parser at once (bounds one step's work).
-    inline_bytes:
-        Bytes of a request parsed on the event loop itself; everything after them
-        (and the final flush) runs on the worker pool. Small files never pay a
-        thread hop; a large one never holds the loop for more than one slice.
+    inline_bytes, slice_bytes:
+        The first ``inline_bytes`` of a request are parsed on the event loop itself,
+        in slices of at most ``slice_bytes`` (a tiny or junk upload never pays a
+        thread hop); everything after them, and the final flush, runs on the
+        worker pool. With 32 uploads in flight the loop's stalls add up across
+        requests, so the inline budget is small.
+    worker_bytes:
+        The largest piece one worker step parses (one thread hop each).
     chunk_frames:
         Frames per decoded chunk (as ``c3dlazy validate --chunk``).
     retry_after:
@@ -64,8 +66,9 @@ class ServerConfig:
     concurrency: int = 16
     max_seconds: float = 10.0
     workers: int = field(default_factory=lambda: max(1, min(8, os.cpu_count() or 1)))
-    slice_bytes: int = 64 * 1024
-    inline_bytes: int = 256 * 1024
+    inline_bytes: int = 16 * 1024
+    slice_bytes: int = 16 * 1024
+    worker_bytes: int = MiB
     chunk_frames: int = 4096
     retry_after: int = 1
     linger_bytes: int = 4 * MiB
@@ -73,7 +76,8 @@ class ServerConfig:
     limits: Limits = field(default_factory=Limits)
 
     def __post_init__(self) -> None:
-        for name in ("max_upload", "concurrency", "workers", "slice_bytes", "chunk_frames"):
+        for name in ("max_upload", "concurrency", "workers", "slice_bytes", "worker_bytes",
+                     "chunk_frames"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"ServerConfig.{name} must be a positive int, not {value!r}")
