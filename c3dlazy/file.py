@@ -17,22 +17,25 @@ import numpy as np
 from .arrays import FrameReader, LazyArray, TimeAxis
 from .calibration import SAMPLE_BYTES, analog_calibration
 from .decode import (
+    SENTINEL,
     AnalogCalibration,
+    FlagStats,
     PointDecoder,
     decode_analogs,
     decode_points,
     decode_raw_analogs,
 )
 from .errors import (
+    MODES,
     C3DError,
     Diagnostic,
     Diagnostics,
     LimitExceededError,
     Severity,
-    TruncatedError,
     guard,
 )
 from .events import Events, events_dataframe, read_events
+from .feed import FrameFeed, chunk_frames
 from .forceplates import ForcePlatform, force_platforms
 from .header import BLOCK, Header, read_header
 from .layout import FrameLayout, resolve_layout
@@ -66,6 +69,9 @@ class Chunk:
 
 _builtin_open = open
 
+#: bytes asked of a non-seekable stream per read once the frames start
+STREAM_PIECE = 1024 * 1024
+
 
 def _read_parameters(source, header: Header, psh, fmt, sink: Diagnostics,
                      limits: Limits) -> ParameterIndex:
@@ -74,7 +80,10 @@ def _read_parameters(source, header: Header, psh, fmt, sink: Diagnostics,
     base = psh.offset
     max_blocks = min(255, limits.max_parameter_blocks)
     hard = base + max_blocks * BLOCK
-    if isinstance(source, StreamSource):
+    if hasattr(source, "ensure"):
+        # a stream buffers the whole 255-block window (or all of a smaller input, whose
+        # size is then known as for a file): what follows never depends on how much more
+        # happened to arrive
         source.ensure(hard)
     avail = source.size if source.size is not None else source.available
     hard = min(hard, avail)
@@ -106,8 +115,8 @@ def _read_parameters(source, header: Header, psh, fmt, sink: Diagnostics,
                 if hard2 > hard:
                     sink.report("PARAM_REWALK", "parameter section",
                                 f"walk cut at the header data start (block {header.data_start}); "
-                                f"re-walking up to POINT:DATA_START block {pm}", raw=header.data_start,
-                                chosen=pm, severity=Severity.INFO)
+                                f"re-walking up to POINT:DATA_START block {pm}",
+                                raw=header.data_start, chosen=pm, severity=Severity.INFO)
                     section = source.read(base, hard2 - base, "parameter section")
                     walk = walk_records(section, base, hard2, soft, fmt, sink, limits)
                     index = ParameterIndex(walk, section, base, fmt, sink, limits)
@@ -119,7 +128,8 @@ class C3DFile:
 
     def __init__(self, source, owns: bool, header: Header, fmt, index: ParameterIndex,
                  layout: FrameLayout, interpretation: dict[str, Any], sink: Diagnostics,
-                 engine: UnsignedEngine, limits: Limits, name: str) -> None:
+                 engine: UnsignedEngine, limits: Limits, name: str,
+                 invalid_points: str = "flag") -> None:
         self._source = source
         self._owns = owns
         self.header = header
@@ -134,8 +144,13 @@ class C3DFile:
         self._closed = False
         self._cache: dict[str, Any] = {}
         self._reader = FrameReader(source, layout)
-        self._points = PointDecoder(layout, sink)
+        self.invalid_points = invalid_points
+        self._points = PointDecoder(layout, sink, keep_invalid=invalid_points == "keep")
+        self._flags_checked = False
+        self._pass_stats: FlagStats | None = None
         self._calibration: AnalogCalibration | None = None
+        # a stream moves on: keep block 1 while it is still buffered
+        self._head = source.read(0, BLOCK, "header") if source.kind == "stream" else None
 
     # -- context management -----------------------------------------------------------
     def __enter__(self) -> C3DFile:
@@ -273,12 +288,17 @@ class C3DFile:
         works; for a non-seekable stream (size unknown) it is ``read_bytes_base``.
         """
         lay = self.layout
-        if lay.file_size is None or isinstance(self._source, StreamSource):
+        if lay.file_size is None or self._source.kind == "stream":
             return self.limits.read_cap(None)
         present = 0
         if lay.data_start_block:
             present = max(0, min(lay.file_size, lay.data_end) - lay.data_offset)
         return self.limits.read_cap(present)
+
+    @property
+    def chunk_budget(self) -> int:
+        """Frame bytes one chunk may hold: ``Limits.max_chunk_bytes`` (or a smaller read cap)."""
+        return min(self.limits.max_chunk_bytes, self.read_cap)
 
     def _check_open(self) -> None:
         if self._closed:
@@ -294,12 +314,25 @@ class C3DFile:
                                                        self._engine, self._sample_records())
         return self._calibration
 
+    def _calibrate_from(self, sample: np.ndarray | None) -> None:
+        """Compute the calibration from these first frame records (streams: before they go)."""
+        if self._calibration is None:
+            with guard("computing the analog calibration"):
+                self._calibration = analog_calibration(self._index, self.layout, self._sink,
+                                                       self._engine, sample)
+
+    def _count_from_stream(self, frames: int) -> None:
+        """An open-ended stream has ended: its frame count is now known."""
+        self.layout = replace(self.layout, frame_count=frames, open_ended=False)
+        self._interp.update(frame_count=frames, frame_count_source="end of stream")
+        self._cache.clear()
+
     def _sample_records(self) -> np.ndarray | None:
         lay = self.layout
         if not lay.analog_per_frame or not lay.frame_count:
             return None
         n = min(lay.frame_count, 256, max(1, SAMPLE_BYTES // lay.frame_bytes))
-        if isinstance(self._source, StreamSource):
+        if self._source.kind == "stream":
             avail = self._source.ensure(lay.frame_offset(n)) - lay.data_offset
             n = max(0, min(n, avail // lay.frame_bytes))
             if n == 0:
@@ -318,36 +351,51 @@ class C3DFile:
         dec = self._points
         empty_pts = P == 0
 
-        def pts(recs, sel, which):
+        def pts(recs, sel, which, out=None):
             if empty_pts:
                 shape = {0: (len(recs), 0, 3), 1: (len(recs), 0), 2: (len(recs), 0)}[which]
-                return np.zeros(shape, dtype=np.uint8 if which == 2 else np.float32)
+                got = np.zeros(shape, dtype=np.uint8 if which == 2 else np.float32)
+                return got if out is None else out
             want = tuple(i == which for i in range(3))
-            return decode_points(dec, recs, sel, want)[which]
+            outs = tuple(out if i == which else None for i in range(3))
+            # a decode of every sample of every point can settle ALL_POINTS_INVALID (5.4)
+            whole = (not self._flags_checked and len(recs) == F and isinstance(sel, slice)
+                     and range(*sel.indices(P)) == range(P))
+            stats = FlagStats() if whole else None
+            got = decode_points(dec, recs, sel, want, outs, stats)[which]
+            if stats is not None:
+                self._conclude_flags(stats)
+            return got
 
-        def ana(recs, sel):
+        def ana(recs, sel, out=None):
             if not lay.analog_per_frame:
-                return np.zeros((len(recs) * S, 0), dtype=np.float32)[:, sel]
-            return decode_analogs(lay, recs, self.calibration, sel, self._sink)
+                got = np.zeros((len(recs) * S, 0), dtype=np.float32)[:, sel]
+                return got if out is None else out
+            return decode_analogs(lay, recs, self.calibration, sel, self._sink, out)
 
-        def raw_ana(recs, sel):
+        def raw_ana(recs, sel, out=None):
             if not lay.analog_per_frame:
-                return np.zeros((len(recs) * S, 0), dtype=self._raw_analog_dtype())[:, sel]
-            return decode_raw_analogs(lay, recs, self._sink)[:, sel]
+                got = np.zeros((len(recs) * S, 0), dtype=self._raw_analog_dtype())[:, sel]
+            else:
+                got = decode_raw_analogs(lay, recs, self._sink)[:, sel]
+            if out is None:
+                return got
+            np.copyto(out, got)
+            return out
 
         specs = {
-            "points": ((F, P, 3), np.float32, lambda r, s: pts(r, s, 0), 1),
-            "residuals": ((F, P), np.float32, lambda r, s: pts(r, s, 1), 1),
-            "camera_masks": ((F, P), np.uint8, lambda r, s: pts(r, s, 2), 1),
+            "points": ((F, P, 3), np.float32, lambda r, s, o=None: pts(r, s, 0, o), 1),
+            "residuals": ((F, P), np.float32, lambda r, s, o=None: pts(r, s, 1, o), 1),
+            "camera_masks": ((F, P), np.uint8, lambda r, s, o=None: pts(r, s, 2, o), 1),
             "analogs": ((F * S, A), np.float32, ana, S),
             "raw_analogs": ((F * S, A), self._raw_analog_dtype(), raw_ana, S),
         }
         shape, dtype, fn, rows = specs[name]
 
-        def guarded(recs, sel):
+        def guarded(recs, sel, out=None):
             self._check_open()
             with guard(f"decoding {name}"):
-                return fn(recs, sel)
+                return fn(recs, sel) if out is None else fn(recs, sel, out)
 
         arr = LazyArray(name, shape, dtype, self._reader, guarded, rows, budget)
         self._cache[name] = arr
@@ -412,6 +460,8 @@ class C3DFile:
     def raw_header(self) -> bytes:
         """Block 1 exactly as stored (512 bytes)."""
         self._check_open()
+        if self._head is not None:
+            return self._head
         return self._source.read(0, BLOCK, "header")
 
     def read_raw_frames(self, start: int, stop: int) -> bytes | bytearray:
@@ -420,7 +470,10 @@ class C3DFile:
         F = self.frame_count
         if not (0 <= start <= stop <= F):
             raise IndexError(f"frame range {start}..{stop} outside 0..{F}")
-        if stop - start > 0 and isinstance(self._source, StreamSource):
+        if stop - start > 0 and self._source.kind == "stream":
+            if not isinstance(self._source, StreamSource):
+                raise C3DError("frames fed to a PushReader come out as chunks only",
+                               code="STREAM_RANDOM_ACCESS", where="read_raw_frames")
             return self._source.read_forward(self.layout.frame_offset(start),
                                              (stop - start) * self.layout.frame_bytes)
         n = (stop - start) * self.layout.frame_bytes
@@ -429,11 +482,64 @@ class C3DFile:
                                      code="LIMIT_READ_BYTES", where="frames")
         return self._source.read(self.layout.frame_offset(start), n, f"frames {start}..{stop}")
 
-    def _chunk(self, start: int, recs: np.ndarray) -> Chunk:
+    def _conclude_flags(self, stats: FlagStats) -> None:
+        """Report ``ALL_POINTS_INVALID`` once, from a pass over every point sample (5.4)."""
+        if self._flags_checked:
+            return
+        self._flags_checked = True
+        claim = stats.all_invalid_but_real
+        self._interp["all_points_invalid"] = claim
+        if claim:
+            kept = self.invalid_points == "keep"
+            self._sink.report(
+                "ALL_POINTS_INVALID", "data section (fourth words)",
+                f"every one of the {stats.samples} point samples is flagged invalid while the "
+                f"coordinates are finite and vary ({stats.lo:g} .. {stats.hi:g}); "
+                + ("their stored coordinates are returned (invalid_points='keep'; "
+                   f"|coordinate| >= {SENTINEL:g} missing)" if kept else
+                   "read as missing (the flag); open(..., mode='lenient', "
+                   "invalid_points='keep') returns the stored coordinates"),
+                raw=stats.samples, chosen="kept" if kept else "missing")
+
+    def all_points_invalid(self) -> bool:
+        """Whether every sample of every point is flagged invalid while the coordinates
+        are finite and vary (C3D-FORMAT.md 5.4): one bounded pass over the data section.
+
+        The same check runs by itself on the first decode of all points (``f.points[:]``,
+        ``np.asarray(f.residuals)``, or ``iter_chunks`` run to the end) and then reports
+        ``ALL_POINTS_INVALID``; this method runs it on demand. Not for non-seekable
+        streams (their frames can be read once, by ``iter_chunks``).
+        """
+        self._check_open()
+        if "all_points_invalid" in self._interp:
+            return bool(self._interp["all_points_invalid"])
+        lay = self.layout
+        if not lay.point_count or not lay.frame_count:
+            return False
+        step = max(1, (32 << 20) // max(1, lay.frame_bytes))
+        stats = FlagStats()
+        with guard("checking the point flags"):
+            for lo in range(0, lay.frame_count, step):
+                hi = min(lay.frame_count, lo + step)
+                decode_points(self._points, self._reader.records(lo, hi),
+                              want=(False, False, False), stats=stats)
+                if hasattr(self._source, "release"):
+                    self._source.release(lay.frame_offset(lo), (hi - lo) * lay.frame_bytes)
+                if stats.flagged < stats.samples:
+                    break                 # one valid sample settles it
+            else:
+                self._conclude_flags(stats)
+                return bool(self._interp["all_points_invalid"])
+        self._flags_checked = True
+        self._interp["all_points_invalid"] = False
+        return False
+
+    def _chunk(self, start: int, recs: np.ndarray, stats: FlagStats | None = None) -> Chunk:
         lay = self.layout
         n = len(recs)
         if lay.point_count:
-            xyz, res, cam = decode_points(self._points, recs)
+            xyz, res, cam = decode_points(self._points, recs,
+                                          stats=stats if stats is not None else self._pass_stats)
         else:
             xyz = np.zeros((n, 0, 3), np.float32)
             res = np.zeros((n, 0), np.float32)
@@ -456,45 +562,41 @@ class C3DFile:
             raise ValueError("frames must be a positive int")
         self._check_open()
         chunks = self._iter_chunks(frames)
+        # a pass over every frame settles ALL_POINTS_INVALID (5.4); each pass has its own
+        # counters, handed to the decoder only while this pass decodes
+        stats = FlagStats() if not self._flags_checked and self.point_count else None
+        expected = 0
         while True:
             # guarded per chunk: the consumer's code between chunks runs in its own context
             with guard("iter_chunks"):
-                chunk = next(chunks, None)
-            if chunk is None:
-                return
+                self._pass_stats = stats
+                try:
+                    chunk = next(chunks, None)
+                finally:
+                    self._pass_stats = None
+                if chunk is None:
+                    if stats is not None and expected == self.layout.frame_count:
+                        self._conclude_flags(stats)
+                    return
+                if chunk.start != expected:
+                    stats = None
+                expected = chunk.stop
             yield chunk
 
     def _iter_chunks(self, frames: int) -> Iterator[Chunk]:
         lay = self.layout
         F = lay.frame_count
+        if self._source.kind == "stream":
+            yield from self._iter_stream(frames)
+            return
         if lay.frame_bytes == 0:
             for lo in range(0, F, frames):
                 yield self._chunk(lo, np.zeros(min(frames, F - lo), dtype=self._reader.dtype))
             return
-        frames = max(1, min(frames, self.read_cap // max(1, lay.frame_bytes)))
-        stream = isinstance(self._source, StreamSource)
-        if stream:
-            self.calibration  # noqa: B018 - computed from buffered frames before they go
-        if stream and lay.open_ended:
-            yield from self._iter_open_ended(frames)
-            return
+        frames = chunk_frames(frames, lay.frame_bytes, self.chunk_budget)
         for lo in range(0, F, frames):
             hi = min(F, lo + frames)
-            if stream:
-                want = (hi - lo) * lay.frame_bytes
-                data = self._source.read_forward(lay.frame_offset(lo), want)
-                got = len(data) // lay.frame_bytes
-                if got < hi - lo:
-                    self._sink.report("TRUNCATED", "data section",
-                                      f"the stream ended after {lo + got} of {F} declared frames",
-                                      raw=F, chosen=lo + got, severity=Severity.ERROR,
-                                      error=TruncatedError, offset=lay.frame_offset(lo + got))
-                    if got:
-                        yield self._chunk(lo, self._reader.records_from_bytes(data, got))
-                    return
-                recs = self._reader.records_from_bytes(data, hi - lo)
-            else:
-                recs = self._reader.records(lo, hi)
+            recs = self._reader.records(lo, hi)
             chunk = self._chunk(lo, recs)
             del recs
             if hasattr(self._source, "release"):
@@ -502,29 +604,25 @@ class C3DFile:
                 self._source.release(lay.frame_offset(lo), (hi - lo) * lay.frame_bytes)
             yield chunk
 
-    def _iter_open_ended(self, frames: int) -> Iterator[Chunk]:
-        """A stream that states no frame count: frames until the stream ends."""
-        lay = self.layout
-        fb = lay.frame_bytes
-        lo = 0
+    def _iter_stream(self, frames: int) -> Iterator[Chunk]:
+        """A non-seekable stream: read pieces and push them through the incremental core
+        (:class:`c3dlazy.feed.FrameFeed`, the same one :class:`c3dlazy.PushReader` uses)."""
+        src = self._source
+        start, buffered = src.take_from(self.layout.data_offset)
+        if start > self.layout.data_offset:
+            raise C3DError("the stream's frames were already read (streams are read once)",
+                           code="STREAM_BACKWARDS", where="iter_chunks", offset=start)
+        feed = FrameFeed(self, frames, start)
+        yield from feed.push(buffered)
+        del buffered
+        piece = max(StreamSource.CHUNK, min(feed.chunk_frames * self.layout.frame_bytes,
+                                            STREAM_PIECE))
         while True:
-            data = self._source.read_forward(lay.frame_offset(lo), frames * fb)
-            got = len(data) // fb
-            if got:
-                yield self._chunk(lo, self._reader.records_from_bytes(data, got))
-            lo += got
-            if got < frames:
+            data = src.pull(piece)
+            if not data:
                 break
-        if len(data) % fb:
-            self._sink.report("TRAILING_BYTES", "end of stream",
-                              f"{len(data) % fb} bytes after the last whole frame",
-                              raw=len(data) % fb, chosen="ignored", severity=Severity.INFO)
-        self._sink.report("FRAMES_FROM_STREAM", "frame count",
-                          f"no frame count stated (POINT:FRAMES saturated); the stream held {lo} "
-                          "frames", raw=None, chosen=lo, severity=Severity.INFO)
-        self.layout = replace(lay, frame_count=lo, open_ended=False)
-        self._interp.update(frame_count=lo, frame_count_source="end of stream")
-        self._cache.clear()
+            yield from feed.push(data)
+        yield from feed.finish()
 
     def _per_item(self, key: str, count: int) -> list[str]:
         """A merged per-point/per-channel text list, padded with "" (reported) or cut to count."""
@@ -616,8 +714,12 @@ class C3DFile:
 
 
 def _peek(src, size: int | None):
-    """At most one block of a source of known size, for the layout's padding rules."""
-    if size is None or isinstance(src, StreamSource):
+    """At most one block of a source of known size, for the layout's padding rules.
+
+    A stream whose size is known at this point ended while the parameters were being
+    buffered: all of it is still in the buffer.
+    """
+    if size is None:
         return None
 
     def peek(offset: int, n: int) -> bytes:
@@ -627,8 +729,12 @@ def _peek(src, size: int | None):
     return peek
 
 
+INVALID_POINTS = ("flag", "keep")
+
+
 def open(source: SourceLike, mode: str = "strict", limits: Limits | None = None, *,
-         backend: str | None = None, unsigned: bool | None = None) -> C3DFile:
+         backend: str | None = None, unsigned: bool | None = None,
+         invalid_points: str = "flag") -> C3DFile:
     """Open a C3D file from a path, a bytes-like object or a binary file object.
 
     Parameters
@@ -648,6 +754,14 @@ def open(source: SourceLike, mode: str = "strict", limits: Limits | None = None,
         open), ``"stream"`` (read forward only).
     unsigned:
         ``None`` detects unsigned files, ``True``/``False`` forces the reading.
+    invalid_points:
+        ``"flag"`` (default): a point whose fourth word says invalid is missing (NaN).
+        ``"keep"`` (lenient mode only): such points return their stored coordinates,
+        for captures that flag every sample while storing real trajectories
+        (c3d.org/sample_16, ``ALL_POINTS_INVALID``); coordinates with
+        ``|v| >= 1e9`` (giant.c3d's gap sentinel) or non-finite stay missing, and
+        residuals/cameras still follow the flag. Chosen once, honoured by every
+        decode path (lazy arrays, ``iter_chunks``).
 
     Raises
     ------
@@ -655,24 +769,47 @@ def open(source: SourceLike, mode: str = "strict", limits: Limits | None = None,
         (or a subclass) for every problem with the file's content; no other
         exception type escapes for any input bytes.
     """
+    check_options(mode, invalid_points)
     limits = limits or Limits()
-    sink = Diagnostics(mode, limits.max_diagnostics)
-    engine = UnsignedEngine(unsigned, sink)
     name = os.fspath(source) if isinstance(source, (str, os.PathLike)) else \
         getattr(source, "name", f"<{type(source).__name__}>")
     src, owns = make_source(source, backend, max_stream_buffer=limits.max_stream_header_bytes)
     try:
-        # a stray exception is a bug, not a file problem: guard() still surfaces it as
-        # C3DError (INTERNAL, original as __cause__) and sets the float-error context
-        with guard("parsing"):
-            header, fmt, psh = read_header(src, sink)
-            index = _read_parameters(src, header, psh, fmt, sink, limits)
-            size = src.size
-            layout, interp = resolve_layout(header, index, fmt, size, sink, limits, engine,
-                                            peek=_peek(src, size))
-            return C3DFile(src, owns, header, fmt, index, layout, interp, sink, engine,
-                           limits, str(name))
+        return parse(src, owns, mode, limits, unsigned, str(name), invalid_points)
     except C3DError:
         if owns:
             src.close()
         raise
+
+
+def check_options(mode: str, invalid_points: str) -> None:
+    """The caller's options of :func:`open` (and :class:`c3dlazy.PushReader`): ValueError."""
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, not {mode!r}")
+    if invalid_points not in INVALID_POINTS:
+        raise ValueError(f"invalid_points must be one of {INVALID_POINTS}, not {invalid_points!r}")
+    if invalid_points == "keep" and mode != "lenient":
+        raise ValueError("invalid_points='keep' ignores the file's validity flags: a lenient-"
+                         "mode recovery (C3D-FORMAT.md 9.3); use mode='lenient'")
+
+
+def parse(src, owns: bool, mode: str, limits: Limits, unsigned: bool | None,
+          name: str, invalid_points: str = "flag") -> C3DFile:
+    """Header, parameters and layout of a byte source: the :class:`C3DFile` over it.
+
+    Shared by :func:`open` and :class:`c3dlazy.PushReader` (whose fed source raises
+    :class:`~c3dlazy.source.NeedBytes` until the bytes this needs have arrived; each
+    attempt starts from a fresh diagnostics sink).
+    """
+    sink = Diagnostics(mode, limits.max_diagnostics)
+    engine = UnsignedEngine(unsigned, sink)
+    # a stray exception is a bug, not a file problem: guard() still surfaces it as
+    # C3DError (INTERNAL, original as __cause__) and sets the float-error context
+    with guard("parsing"):
+        header, fmt, psh = read_header(src, sink)
+        index = _read_parameters(src, header, psh, fmt, sink, limits)
+        size = src.size
+        layout, interp = resolve_layout(header, index, fmt, size, sink, limits, engine,
+                                        peek=_peek(src, size))
+        return C3DFile(src, owns, header, fmt, index, layout, interp, sink, engine, limits,
+                       name, invalid_points=invalid_points)
