@@ -1,6 +1,6 @@
 """Test harness for the ingestion service: the real server in a subprocess, and clients.
 
-``ServiceProcess`` runs ``python -m c3dlazy.server`` (uvicorn) on 127.0.0.1 with a
+``ServiceProcess`` runs ``c3dlazy serve`` (uvicorn) on 127.0.0.1 with a
 free port and its JSON access log in a file; ``raw_upload`` is a socket client
 that can be slow, stall, stop half-way or watch for an early answer, which a
 well-behaved client library cannot. Every wait here is bounded.
@@ -36,12 +36,13 @@ def free_port() -> int:
 
 
 class ServiceProcess:
-    """``python -m c3dlazy.server`` with ``options``, started on a free loopback port."""
+    """``c3dlazy serve`` with ``options`` (as ``python -m c3dlazy.cli``), started on a free
+    loopback port."""
 
     def __init__(self, workdir: Path, *options: str, command: tuple[str, ...] | None = None):
         self.workdir = workdir
         self.options = options
-        self.command = command or (sys.executable, "-m", "c3dlazy.server")
+        self.command = command or (sys.executable, "-m", "c3dlazy.cli", "serve")
         self.log_path = workdir / "access.log"
         self.stderr_path = workdir / "server.stderr"
         self.proc: subprocess.Popen[bytes] | None = None

@@ -39,7 +39,7 @@ class Ingest:
         self.mode = mode
         self.name = name
         self.max_seconds = float(max_seconds)
-        self.reader = PushReader(mode=mode, limits=limits, chunk_frames=chunk_frames)
+        self.reader = PushReader(mode=mode, limits=limits, chunk_frames=chunk_frames, name=name)
         self.count_samples = count_samples
         self.valid_counts: np.ndarray | None = None
         self.frames_read = 0
