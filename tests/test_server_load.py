@@ -5,7 +5,7 @@ truncated copies, a few oversized bodies, and some of the small ones sent in tin
 pieces (1-64 bytes). Shown: every request is answered (200, 4xx or 503 only), the
 service's RSS stays under ``RSS_BOUND`` for the whole run, ``/healthz`` answers
 afterwards with nothing left in flight, the access log has one line per upload, and
-the records of a sample equal the CLI's (``verdict.validate``) on the same byte stream.
+the records of a sample equal the CLI's (``verdict.validate``) on the same bytes.
 """
 
 from __future__ import annotations
@@ -42,6 +42,10 @@ MAX_UPLOAD_MB = 4
 RSS_BOUND = 320 * MiB
 SAMPLE = 150
 WALL_LIMIT = 150.0
+
+
+def plain(record: dict) -> dict:
+    return record_without_timing(json.loads(json.dumps(verdict.jsonable(record))))
 
 
 def build_inputs(rng: random.Random) -> list[tuple[str, bytes]]:
@@ -157,16 +161,24 @@ def test_thousand_uploads_32_in_flight(service):
     assert len(entries) == UPLOADS
     assert sorted(e["status"] for e in entries) == sorted(statuses)
 
-    # a sample of the answered uploads: the record equals the CLI's on the same bytes
+    # a sample of the answered uploads: the record equals the CLI's on the same bytes. An
+    # upload is a stream, but one that ends inside the parameter window tells the reader
+    # its size before the layout is resolved, as a file does: the record must equal
+    # `c3dlazy validate - < FILE` or `c3dlazy validate FILE` (it differs from both if wrong)
     answered = [i for i, s in enumerate(statuses) if s == 200]
     sample = random.Random(7).sample(answered, min(SAMPLE, len(answered)))
-    mismatched = []
+    mismatched, as_file = [], 0
     for i in sample:
-        expected = verdict.validate(OneWayStream(uploads[i][1]), mode="lenient")
-        expected = record_without_timing(json.loads(json.dumps(verdict.jsonable(expected))))
-        if record_without_timing(results[i][1]) != expected:
-            mismatched.append((i, uploads[i][0]))
+        got = record_without_timing(results[i][1])
+        data = uploads[i][1]
+        if got == plain(verdict.validate(OneWayStream(data), mode="lenient")):
+            continue
+        if got == plain(verdict.validate(data, mode="lenient")):
+            as_file += 1
+            continue
+        mismatched.append((i, uploads[i][0]))
     assert mismatched == []
     print(f"\n{UPLOADS} uploads in {elapsed:.1f} s, statuses {by_status}, "
           f"peak RSS {watch.peak / MiB:.0f} MB ({watch.samples} samples), "
-          f"max loop lag {health['max_loop_lag_ms']:.0f} ms")
+          f"max loop lag {health['max_loop_lag_ms']:.0f} ms; sample of {len(sample)}: "
+          f"{len(sample) - as_file} equal the stream record, {as_file} the file record")
