@@ -3,8 +3,11 @@ and summaries; the same on a multi-process LocalCluster."""
 
 from __future__ import annotations
 
+import json
 import os
 import pickle
+import subprocess
+import sys
 import tracemalloc
 from pathlib import Path
 
@@ -14,7 +17,7 @@ import pytest
 da = pytest.importorskip("dask.array")
 pytest.importorskip("dask.bag")
 
-from conftest import corpus_files, corpus_id, corpus_path, requires_corpus  # noqa: E402
+from conftest import REPO, corpus_files, corpus_id, corpus_path, requires_corpus  # noqa: E402
 from integ_capture import (  # noqa: E402
     S,
     data_reads,
@@ -159,13 +162,25 @@ def test_points_on_a_local_cluster_equal_a_local_read(client, tmp_path: Path) ->
     np.testing.assert_allclose(mean, np.nanmean(expected_points(0, F, P), axis=0), rtol=1e-6)
 
 
+def _cli_records(paths: list[str], mode: str) -> list[dict]:
+    """What ``c3dlazy validate --json`` prints (JSON Lines), run from this checkout."""
+    flags = ["--strict"] if mode == "strict" else []
+    out = subprocess.run([sys.executable, "-m", "c3dlazy.cli", "validate", "--json", *flags,
+                          *paths], cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert out.returncode in (0, 1, 2), out.stderr
+    return [json.loads(line) for line in out.stdout.splitlines()]
+
+
 @requires_corpus
-def test_validate_bag_on_a_local_cluster(client) -> None:
+@pytest.mark.parametrize("mode", ["lenient", "strict"])
+def test_validate_bag_on_a_local_cluster_matches_the_cli(client, mode: str) -> None:
     paths = [str(corpus_path(r)) for r in FLEET] + ["/nonexistent/x.c3d"]
-    got = client.compute(cdask.validate(paths)).result(timeout=180)
-    want = [verdict.validate(p) for p in paths]
-    assert _without_seconds(got) == _without_seconds(want)
-    assert [r["verdict"] for r in got][-1] == "invalid"
+    got = client.compute(cdask.validate(paths, mode=mode)).result(timeout=180)
+    got = json.loads(json.dumps(got))
+    assert _without_seconds(got) == _without_seconds(_cli_records(paths, mode))
+    assert _without_seconds(got) == _without_seconds([verdict.validate(p, mode=mode)
+                                                      for p in paths])
+    assert got[-1]["verdict"] == "invalid" and got[0]["verdict"] == "valid"
 
 
 def test_xarray_chunks_on_a_local_cluster(client, tmp_path: Path) -> None:
