@@ -85,14 +85,14 @@ def analog_calibration(index: ParameterIndex, layout: FrameLayout, sink: Diagnos
     channel_unsigned = np.zeros(A, dtype=bool)
     neg = is_int & (signed < 0)
     if format_unsigned:
-        for c in np.nonzero(neg)[0]:
+        for c in np.nonzero(neg)[0].tolist():
             engine.record(f"ANALOG:OFFSET[{c}]", int(unsigned_vals[c]), int(signed[c]),
                           int(unsigned_vals[c]), "analog: ANALOG:FORMAT is UNSIGNED")
         offset[neg] = unsigned_vals[neg]
     elif A and sample is not None and sample.size and not _format_says_signed(index):
         raw = decode_raw_analogs(layout, sample).astype(np.float64)
         med = np.median(raw, axis=0) if raw.size else np.zeros(A)
-        for c in np.nonzero(neg)[0]:
+        for c in np.nonzero(neg)[0].tolist():
             near_unsigned = abs(med[c] - unsigned_vals[c]) < abs(med[c] - signed[c])
             if near_unsigned:
                 rule = "analog: negative offset, channel data near offset + 65536, FORMAT absent"

@@ -415,7 +415,7 @@ def _choose_by_fit(c: _Ctx, code: str, where: str, options: dict[str, tuple], d_
     best, decisive = _rank_by_fit(c, options, d_block, frames)
     c.sink.report(code, where, f"{describe}; the file size selects {best} {options[best]}"
                   if decisive else f"{describe}; the file size cannot decide, using {best}",
-                  raw={k: v for k, v in options.items()}, chosen=best,
+                  raw=dict(options), chosen=best,
                   severity=Severity.WARN if decisive else Severity.ERROR, error=InvalidDataError)
     return best
 
@@ -463,7 +463,7 @@ def _analog_counts(c: _Ctx, a_par: int | None, point_rate: float,
     if analog_rate_par and point_rate > 0:
         ratio = analog_rate_par / point_rate
         if abs(ratio - round(ratio)) < 1e-3 and round(ratio) > 0:
-            options["ANALOG:RATE / POINT:RATE"] = (A, int(round(ratio)))
+            options["ANALOG:RATE / POINT:RATE"] = (A, round(ratio))
     if not options:
         options["one sample"] = (A, 1)
     distinct: dict[str, tuple[int, int]] = {}
@@ -729,11 +729,11 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
     a_par, _ = _count(index, "ANALOG:USED", engine, sink)
     analog_rate_par = _rate(index, "ANALOG:RATE", sink, bool(a_par or h.analog_per_frame))
     A, S, analog_options = _analog_counts(c, a_par, point_rate, analog_rate_par)
-    for name, value, cap in (("points", P, limits.max_points),
+    for name, value, limit in (("points", P, limits.max_points),
                              ("analog channels", A, limits.max_analog_channels),
                              ("analog samples per frame", S, limits.max_analog_samples_per_frame)):
-        if value > cap:
-            raise LimitExceededError(f"{value} {name} exceed the limit of {cap}",
+        if value > limit:
+            raise LimitExceededError(f"{value} {name} exceed the limit of {limit}",
                                      code="LIMIT_COUNTS", where=name)
 
     # -- data start with the preliminary layout (1.4) --------------------------------
@@ -746,7 +746,8 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
     # -- conflicts the file size must settle (5.2, 5.7) -------------------------------
     if p_par is not None and p_par != h.point_count:
         best = _choose_by_fit(c, "POINTS_CONFLICT", "header word 2 / POINT:USED",
-                              {"POINT:USED": (p_par, A * S, w), "header": (h.point_count, A * S, w)},
+                              {"POINT:USED": (p_par, A * S, w),
+                               "header": (h.point_count, A * S, w)},
                               d_block, declared,
                               f"POINT:USED = {p_par} but header word 2 = {h.point_count}")
         P = p_par if best == "POINT:USED" else h.point_count
