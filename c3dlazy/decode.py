@@ -287,7 +287,16 @@ class PointDecoder:
         """Fourth words outside 0..32767 (C3D-FORMAT.md 5.4): (invalid index, unknown index)."""
         if idx.size == 0:
             return idx, idx
-        v = w4f.reshape(-1)[idx].astype(np.float64)
+        if w4f.ndim == 2:      # a strided view: gather by (frame, point), no flattening copy
+            picked = w4f[np.divmod(idx, w4f.shape[1])]
+        else:
+            picked = w4f.reshape(-1)[idx]
+        bits = picked.view(picked.dtype.str.replace("f", "u"))
+        if ((bits > 0x80000000) & (bits < 0xC7000100)).all():
+            # the usual case: every special is negative and above -32769.0 (e.g. -1.0):
+            # all invalid, none unknown, none saturated, as the float64 rule below says
+            return idx, idx[:0]
+        v = picked.astype(np.float64)
         in_range = np.isfinite(v) & (v > -32769.0) & (v < 65536.0)
         unknown = idx[~in_range]
         safe = np.where(in_range, v, 0.0)
@@ -371,16 +380,22 @@ def decode_analogs(layout: FrameLayout, records: np.ndarray, cal: AnalogCalibrat
     flat = raw.reshape(n * S, A)
     if isinstance(channel_sel, np.ndarray):
         channel_sel = channel_sel.reshape(-1)
-    if layout.processor == "dec" and layout.storage == "float":
-        src = decode_raw_analogs(layout, records, sink)[:, channel_sel]
-    else:
-        src = flat[:, channel_sel]
+    src: np.ndarray | None = flat[:, channel_sel]
+    assert src is not None
     if src.ndim == 1:
         src = src[:, None]
     rows, cols = src.shape
     res = _check_out(out, (rows, cols), np.float32)
     if res is None:
         res = np.empty((rows, cols), np.float32)
+    if layout.processor == "dec" and layout.storage == "float":
+        # only the selected channels are converted, straight into the result
+        _vals, reserved = vax_to_ieee(src, out=res)
+        if reserved and sink is not None:
+            sink.report("DEC_RESERVED_OPERAND", "analog data",
+                        f"{reserved} VAX reserved operands in analog data read as NaN",
+                        raw=reserved, chosen="nan")
+        src = None
     off = np.atleast_1d(cal.offset[channel_sel]).astype(np.float32)
     fac = np.atleast_1d(cal.factor[channel_sel]).astype(np.float32)
     fix_cols = None
@@ -396,7 +411,8 @@ def decode_analogs(layout: FrameLayout, records: np.ndarray, cal: AnalogCalibrat
         for lo in range(0, rows, step):
             hi = min(rows, lo + step)
             blk = res[lo:hi]
-            np.copyto(blk, src[lo:hi], casting="unsafe")
+            if src is not None:
+                np.copyto(blk, src[lo:hi], casting="unsafe")
             if fix_cols is not None:
                 part = blk[:, fix_cols]
                 part[part < 0] += np.float32(65536.0)
