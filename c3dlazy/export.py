@@ -8,6 +8,11 @@ buffers, whatever the file size. pyarrow is imported only by the Parquet writer.
   ``LABEL_x``, ``LABEL_y``, ``LABEL_z`` per point (float32, NaN where the point is invalid);
 * analogs: one row per analog sample -- ``sample`` (index from the first stored sample),
   ``frame``, ``time`` (``sample / analog_rate``), then one column per channel (calibrated);
+* force platforms (``force_platforms=True``): 12 more analog columns per usable plate,
+  ``FP<n>_Fx Fy Fz Mx My Mz COPx COPy COPz Tx Ty Tz`` (lab frame; moments about the surface
+  centre; NaN centre of pressure and free moment where the plate is unloaded; see
+  :mod:`c3dlazy.forceplates`), computed from each chunk; NPZ: ``force_platforms``
+  (samples, 12 x plates) and ``force_platform_columns``;
 * metadata (source, rates, units, labels, every parameter, diagnostics) as one JSON object.
 
 Where they go: CSV writes ``OUT`` (points), ``OUT-stem.analogs.csv`` and the metadata
@@ -28,7 +33,7 @@ import shutil
 import tempfile
 import zipfile
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +48,9 @@ __all__ = ["FORMATS", "ExportPlan", "SelectionError", "export", "plan", "select_
 
 FORMATS = ("csv", "parquet", "npz")
 AXES = ("x", "y", "z")
+#: the 12 columns of each exported force platform (lab frame; c3dlazy.forceplates)
+PLATE_QUANTITIES = ("Fx", "Fy", "Fz", "Mx", "My", "Mz", "COPx", "COPy", "COPz",
+                    "Tx", "Ty", "Tz")
 
 
 class SelectionError(ValueError):
@@ -94,13 +102,20 @@ class ExportPlan:
     point_names: list[str]
     analogs: list[int]
     analog_names: list[str]
+    plates: list[Any] = field(default_factory=list)     # usable ForcePlatform objects
+
+
+def plate_names(p: ExportPlan) -> list[str]:
+    """``FP<n>_Fx`` ... ``FP<n>_Tz``: forces, moments, COP, free moment of each exported plate."""
+    return [f"FP{fp.index + 1}_{q}" for fp in p.plates for q in PLATE_QUANTITIES]
 
 
 def plan(f: C3DFile, frames: tuple[int | None, int | None] = (None, None),
          points: Sequence[str] | None = None,
-         analogs: Sequence[str] | None = None) -> ExportPlan:
+         analogs: Sequence[str] | None = None, force_platforms: bool = False) -> ExportPlan:
     """Resolve frame range and labels. With neither ``points`` nor ``analogs`` given, every
-    point and channel; with one or both given, only those named."""
+    point and channel; with one or both given, only those named. ``force_platforms`` adds
+    the computed outputs of every usable plate to the analog rows."""
     if points is not None or analogs is not None:
         points, analogs = points or [], analogs or []
     pi = select_labels(f.point_labels, points, "point")
@@ -110,18 +125,21 @@ def plan(f: C3DFile, frames: tuple[int | None, int | None] = (None, None),
     F = f.frame_count
     start = min(frames[0] or 0, F)
     stop = F if frames[1] is None else min(frames[1], F)
+    plates = [fp for fp in f.force_platforms if fp.usable] if force_platforms else []
     return ExportPlan(start, max(start, stop), pi, [pnames[i] for i in pi], ai,
-                      [anames[i] for i in ai])
+                      [anames[i] for i in ai], plates)
 
 
 @dataclass
 class Piece:
-    """Frames ``[start, stop)`` of the selection: points (n, p, 3), analogs (n*S, a)."""
+    """Frames ``[start, stop)`` of the selection: points (n, p, 3), analogs (n*S, a),
+    plates (n*S, 12 per plate) when force platforms are exported."""
 
     start: int
     stop: int
     points: np.ndarray
     analogs: np.ndarray
+    plates: np.ndarray | None = None
 
 
 def pieces(f: C3DFile, p: ExportPlan, chunk_frames: int | None = None) -> Iterator[Piece]:
@@ -132,9 +150,22 @@ def pieces(f: C3DFile, p: ExportPlan, chunk_frames: int | None = None) -> Iterat
         lo, hi = max(ch.start, p.start), ch.stop if p.stop is None else min(ch.stop, p.stop)
         if hi > lo:
             a, b = lo - ch.start, hi - ch.start
-            yield Piece(lo, hi, ch.points[a:b][:, p.points], ch.analogs[a * S:b * S][:, p.analogs])
+            rows = ch.analogs[a * S:b * S]
+            yield Piece(lo, hi, ch.points[a:b][:, p.points], rows[:, p.analogs],
+                        _plate_columns(p, rows))
         if p.stop is not None and ch.stop >= p.stop:
             return
+
+
+def _plate_columns(p: ExportPlan, rows: np.ndarray) -> np.ndarray | None:
+    """The plates' outputs from a chunk's calibrated analog rows (streams too)."""
+    if not p.plates:
+        return None
+    cols = []
+    for fp in p.plates:
+        out = fp.from_channels(rows[:, list(fp.channels)])
+        cols += [out[k] for k in ("forces", "moments", "center_of_pressure", "free_moment")]
+    return np.concatenate(cols, axis=1).astype(np.float32)
 
 
 def metadata(f: C3DFile, p: ExportPlan) -> dict[str, Any]:
@@ -159,6 +190,11 @@ def metadata(f: C3DFile, p: ExportPlan) -> dict[str, Any]:
         "analogs": [{"label": f.analog_labels[i], "column": n, "unit": units[i],
                      "description": adesc[i]}
                     for i, n in zip(p.analogs, p.analog_names, strict=True)],
+        "force_platforms": [{"index": fp.index + 1, "type": fp.type, "columns":
+                             [f"FP{fp.index + 1}_{q}" for q in PLATE_QUANTITIES],
+                             "channels": [c + 1 for c in fp.channels],
+                             "corners": fp.corners.tolist(), "origin": fp.origin.tolist()}
+                            for fp in p.plates],
         "parameters": params,
         "diagnostics": [d.as_dict() for d in f.diagnostics],
     })
@@ -170,7 +206,7 @@ def point_columns(p: ExportPlan) -> list[str]:
 
 
 def analog_columns(p: ExportPlan) -> list[str]:
-    return ["sample", "frame", "time", *p.analog_names]
+    return ["sample", "frame", "time", *p.analog_names, *plate_names(p)]
 
 
 def point_table(f: C3DFile, piece: Piece) -> list[np.ndarray]:
@@ -182,8 +218,10 @@ def point_table(f: C3DFile, piece: Piece) -> list[np.ndarray]:
 def analog_table(f: C3DFile, piece: Piece) -> list[np.ndarray]:
     S = f.analog_samples_per_frame
     s = np.arange(piece.start * S, piece.stop * S, dtype=np.int64)
+    plates = piece.plates if piece.plates is not None else np.zeros((len(s), 0), np.float32)
     return [s, s // S + f.first_frame, s / f.analog_rate,
-            *(piece.analogs[:, k] for k in range(piece.analogs.shape[1]))]
+            *(piece.analogs[:, k] for k in range(piece.analogs.shape[1])),
+            *(plates[:, k] for k in range(plates.shape[1]))]
 
 
 # --------------------------------------------------------------------------- writers
@@ -292,7 +330,7 @@ def export(f: C3DFile, out: str | os.PathLike[str], *, to: str | None = None,
            frames: tuple[int | None, int | None] = (None, None),
            points: Sequence[str] | None = None, analogs: Sequence[str] | None = None,
            progress: Callable[[int, int], None] | None = None,
-           chunk_frames: int | None = None) -> list[Path]:
+           chunk_frames: int | None = None, force_platforms: bool = False) -> list[Path]:
     """Write the selection of ``f`` to ``out`` as ``to`` (default: from the suffix); return the
     paths written. ``ValueError`` for a bad format or a label that is not in the file;
     :class:`C3DError` for file content (strict mode, or a stream that ends early in strict)."""
@@ -300,7 +338,7 @@ def export(f: C3DFile, out: str | os.PathLike[str], *, to: str | None = None,
     to = to or out.suffix.lstrip(".").lower()
     if to not in FORMATS:
         raise ValueError(f"format must be one of {', '.join(FORMATS)}, not {to!r}")
-    p = plan(f, frames, points, analogs)
+    p = plan(f, frames, points, analogs, force_platforms)
     meta = metadata(f, p)
     total = (p.stop if p.stop is not None else f.frame_count) - p.start
     if to == "npz":
@@ -313,8 +351,8 @@ def _export_tables(f: C3DFile, p: ExportPlan, out: Path, to: str, meta: dict[str
                    chunk_frames: int | None) -> list[Path]:
     paths = outputs(out, to)
     text = json.dumps(meta)
-    want_points = bool(p.points) or not p.analogs
-    want_analogs = bool(p.analogs)
+    want_points = bool(p.points) or not (p.analogs or p.plates)
+    want_analogs = bool(p.analogs or p.plates)
 
     def table(path: Path, columns: list[str], ints: int) -> CSVTable | ParquetTable:
         return CSVTable(path, columns, ints) if to == "csv" else \
@@ -347,24 +385,28 @@ def _export_npz(f: C3DFile, p: ExportPlan, out: Path, meta: dict[str, Any], tota
     archive = NPZArchive(out)
     extra = {"point_labels": np.array(p.point_names, dtype=str),
              "analog_labels": np.array(p.analog_names, dtype=str),
+             "force_platform_columns": np.array(plate_names(p), dtype=str),
              "metadata": np.array(json.dumps(meta))}
     try:
         for name, dtype, tail in (("frame", np.int64, ()), ("time", np.float64, ()),
                                   ("points", np.float32, (len(p.points), 3)),
                                   ("analog_sample", np.int64, ()),
                                   ("analog_time", np.float64, ()),
-                                  ("analogs", np.float32, (len(p.analogs),))):
+                                  ("analogs", np.float32, (len(p.analogs),)),
+                                  ("force_platforms", np.float32, (len(plate_names(p)),))):
             archive.declare(name, dtype, tail)
         for piece in pieces(f, p, chunk_frames):
             cols = point_table(f, piece)
             archive.append("frame", cols[0])
             archive.append("time", cols[1])
             archive.append("points", piece.points)
-            if p.analogs:
+            if p.analogs or p.plates:
                 s = analog_table(f, piece)
                 archive.append("analog_sample", s[0])
                 archive.append("analog_time", s[2])
                 archive.append("analogs", piece.analogs)
+            if piece.plates is not None:
+                archive.append("force_platforms", piece.plates)
             if progress is not None:
                 progress(piece.stop - p.start, total)
     except BaseException:

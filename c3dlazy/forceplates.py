@@ -409,7 +409,7 @@ class _Builder:
             self.sink.report("FP_ORIGIN_SIGN", f"{self.group.name}:ORIGIN plate {fp.index + 1}",
                              f"ORIGIN z is {origin[2]:g} > 0 (the surface lies below the "
                              f"transducer origin, old AMTI convention): {what}",
-                             raw=origin.tolist(), chosen="negated", severity=Severity.WARN)
+                             raw=origin.tolist(), chosen="negated", severity=Severity.INFO)
             if fp.type == 3:
                 origin[2] = -origin[2]
             else:

@@ -35,6 +35,9 @@ def add_parser(sub: Any) -> None:
                    help="stored frames A (from 0) up to, not including, B")
     p.add_argument("--points", nargs="+", metavar="LABEL", help="only these points")
     p.add_argument("--analogs", nargs="+", metavar="LABEL", help="only these analog channels")
+    p.add_argument("--force-platforms", action="store_true",
+                   help="add each usable plate's forces, moments, centre of pressure and free "
+                        "moment (FP<n>_Fx ... FP<n>_Tz) to the analog rows")
     p.set_defaults(run=run)
 
 
@@ -48,7 +51,8 @@ def run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         try:
             written = exporter.export(f, args.output, to=to, frames=args.frames,
                                       points=args.points, analogs=args.analogs,
-                                      progress=bar.update)
+                                      progress=bar.update,
+                                      force_platforms=args.force_platforms)
         except exporter.SelectionError as exc:
             raise CommandError(path, str(exc)) from None
     bar.close()

@@ -45,8 +45,8 @@ def print_info(info: dict[str, Any]) -> None:
     if labels:
         more = f" ... (+{len(labels) - 10})" if len(labels) > 10 else ""
         print(f"  labels      {', '.join(labels[:10])}{more}")
-    if info["header_events"]:
-        print(f"  events      {len(info['header_events'])} in the header")
+    _print_events(info.get("events"), info["header_events"])
+    _print_plates(info.get("force_platforms"))
     interp = info["interpretation"]
     print(f"  data start  block {interp.get('data_start')} ({interp.get('data_start_source')}); "
           f"frame count from {interp.get('frame_count_source')}")
@@ -56,3 +56,33 @@ def print_info(info: dict[str, Any]) -> None:
         print(f"    {d['severity'].upper():5} {d['code']}: {d['message']}")
     if len(diags) > 20:
         print(f"    ... {len(diags) - 20} more (use --json)")
+
+
+def _print_events(events: Any, header_events: list) -> None:
+    if isinstance(events, dict):                 # strict mode refused the view
+        print(f"  events      {events['error']['message']}")
+        return
+    if not events:
+        if header_events:
+            print(f"  events      {len(header_events)} in the header")
+        return
+    print(f"  events      {len(events)}")
+    for e in events[:12]:
+        what = f"{e['context']} {e['label']}".strip()
+        t = "?" if e["time"] is None else f"{e['time']:.3f} s"
+        frame = "-" if e["frame"] is None else e["frame"]
+        print(f"    {what:24} {t:>10}  frame {frame}  ({e['source']})")
+    if len(events) > 12:
+        print(f"    ... {len(events) - 12} more (use --json)")
+
+
+def _print_plates(plates: Any) -> None:
+    if isinstance(plates, dict):
+        print(f"  plates      {plates['error']['message']}")
+        return
+    if not plates:
+        return
+    print(f"  plates      {len(plates)}")
+    for p in plates:
+        state = "usable" if p["usable"] else f"unusable: {p['diagnostic']}"
+        print(f"    {p['index']:2}  type {p['type']}  channels {p['channels']}  {state}")
