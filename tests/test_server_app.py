@@ -204,3 +204,28 @@ def test_disconnect_is_logged_and_frees_the_slot():
     assert app.state.service.in_flight == 0
     sent = asgi_post(app, [], [{"type": "http.request", "body": b"", "more_body": False}])
     assert sent[0]["status"] == 200       # the single slot is free again
+
+
+# ------------------------------------------------------------------------ entry points
+def test_serve_command_without_the_server_extra_is_one_line_error(monkeypatch, capsys):
+    import importlib.util
+
+    from c3dlazy import cli
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "uvicorn" else real(name, *a))
+    assert cli.main(["serve", "--port", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "c3dlazy: serve: needs uvicorn: pip install 'c3dlazy[server]'"
+
+
+@pytest.mark.parametrize("entry", [["-m", "c3dlazy.server"], ["-m", "c3dlazy.cli", "serve"]])
+def test_entry_points_take_the_serve_options(entry):
+    out = subprocess.run([sys.executable, *entry, "--help"], capture_output=True, text=True,
+                         check=True).stdout
+    for option in ("--max-upload", "--read-timeout", "--concurrency", "--max-seconds",
+                   "--idle-timeout", "--linger", "--access-log"):
+        assert option in out
+    bad = subprocess.run([sys.executable, *entry, "--max-upload", "-1"], capture_output=True,
+                         text=True)
+    assert bad.returncode == 2 and "--max-upload" in bad.stderr
