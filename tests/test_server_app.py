@@ -85,10 +85,12 @@ class RecordingIngest:
         self.bytes_fed = 0
         self.done = False
         self.pieces: list[tuple[int, int, int]] = []   # (offset, size, thread id)
+        self.received = bytearray()
         self.finished_on: int | None = None
 
     def feed(self, data: bytes) -> None:
         self.pieces.append((self.bytes_fed, len(data), threading.get_ident()))
+        self.received += data
         self.bytes_fed += len(data)
 
     def finish(self) -> None:
@@ -103,19 +105,20 @@ def test_large_bodies_are_sliced_and_decoded_off_the_event_loop(total):
     feeder = BodyFeeder(Service(cfg), ingest)
     loop_thread: list[int] = []
     messages = [100_000, 70_000, 1, MiB + 5]          # as a server hands them over
+    body = bytes(i % 251 for i in range(total))
 
     async def go():
         loop_thread.append(threading.get_ident())
-        left = total
+        at = 0
         for size in messages:
-            n = min(size, left)
-            await feeder.push(bytes(n))
-            left -= n
-        await feeder.push(bytes(left))
+            n = min(size, total - at)
+            await feeder.push(body[at:at + n])
+            at += n
+        await feeder.push(body[at:])
         await feeder.finish()
 
     anyio.run(go)
-    assert sum(size for _, size, _ in ingest.pieces) == total
+    assert ingest.received == body        # in order, nothing lost or repeated
     for offset, size, thread in ingest.pieces:
         on_loop = thread == loop_thread[0]
         assert on_loop == (offset + size <= cfg.inline_bytes), (offset, size)

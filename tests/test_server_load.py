@@ -35,11 +35,13 @@ UPLOADS = 1000
 IN_FLIGHT = 32
 CONCURRENCY = 24          # below IN_FLIGHT on purpose: the 503 path is part of the load
 MAX_UPLOAD_MB = 4
-#: Stated bound on the service's RSS during the run. Budget: interpreter + numpy +
-#: Starlette/uvicorn (~60 MB) plus, per admitted upload, at most the upload limit
-#: (4 MiB) buffered and about as much again decoded, times CONCURRENCY = 24:
-#: 60 + 24 * 8 = 252 MB, rounded up to 320 MB for allocator slack.
-RSS_BOUND = 320 * MiB
+#: Stated bound on the service's RSS during the run, from the inputs: the largest body it
+#: parses is 1.3 MB (oversized ones are refused by their Content-Length); per upload it
+#: holds at most that raw, its decoded chunk (float32 points, residuals, masks and
+#: analogs: <= 17/8 of the raw bytes) and uvicorn's ~0.3 MB body buffer, so <= 4.5 MB;
+#: times CONCURRENCY = 24 uploads: 108 MB, plus ~60 MB of interpreter, numpy, Starlette
+#: and uvicorn: 168 MB, rounded up to 200 MB for allocator slack.
+RSS_BOUND = 200 * MiB
 SAMPLE = 150
 WALL_LIMIT = 150.0
 
