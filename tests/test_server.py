@@ -104,6 +104,27 @@ def test_every_corpus_file_gives_the_cli_record(client, mode):
           f"'c3dlazy validate FILE' (mapped): {differs_from_mapped[:5]} ...")
 
 
+def ends_in_parameter_window(data: bytes) -> bool:
+    """The input ends before the largest parameter section could (255 blocks, C3D-FORMAT 3.1):
+    a push reader then knows the size before it resolves the layout, as a file reader does."""
+    return len(data) <= (max(data[0], 1) - 1) * 512 + 255 * 512
+
+
+@requires_corpus
+@pytest.mark.parametrize("mode", ["lenient", "strict"])
+def test_small_uploads_give_the_record_of_the_file(client, mode):
+    """`c3dlazy validate FILE` (the file mapped) for every corpus file that ends inside
+    the parameter window."""
+    small = [p for p in corpus_files() if ends_in_parameter_window(p.read_bytes())]
+    assert len(small) >= 5
+    mismatched = []
+    for p in small:
+        r = client.post("/v1/validate", params={"mode": mode}, content=p.read_bytes())
+        if record_without_timing(r.json()) != plain(verdict.validate(str(p), mode=mode)):
+            mismatched.append(corpus_id(p))
+    assert mismatched == []
+
+
 @requires_corpus
 def test_every_corpus_file_gives_the_summarise_record(client):
     mismatched = []
