@@ -85,10 +85,12 @@ class RecordingIngest:
         self.bytes_fed = 0
         self.done = False
         self.pieces: list[tuple[int, int, int]] = []   # (offset, size, thread id)
+        self.received = bytearray()
         self.finished_on: int | None = None
 
     def feed(self, data: bytes) -> None:
         self.pieces.append((self.bytes_fed, len(data), threading.get_ident()))
+        self.received += data
         self.bytes_fed += len(data)
 
     def finish(self) -> None:
@@ -103,19 +105,20 @@ def test_large_bodies_are_sliced_and_decoded_off_the_event_loop(total):
     feeder = BodyFeeder(Service(cfg), ingest)
     loop_thread: list[int] = []
     messages = [100_000, 70_000, 1, MiB + 5]          # as a server hands them over
+    body = bytes(i % 251 for i in range(total))
 
     async def go():
         loop_thread.append(threading.get_ident())
-        left = total
+        at = 0
         for size in messages:
-            n = min(size, left)
-            await feeder.push(bytes(n))
-            left -= n
-        await feeder.push(bytes(left))
+            n = min(size, total - at)
+            await feeder.push(body[at:at + n])
+            at += n
+        await feeder.push(body[at:])
         await feeder.finish()
 
     anyio.run(go)
-    assert sum(size for _, size, _ in ingest.pieces) == total
+    assert ingest.received == body        # in order, nothing lost or repeated
     for offset, size, thread in ingest.pieces:
         on_loop = thread == loop_thread[0]
         assert on_loop == (offset + size <= cfg.inline_bytes), (offset, size)
@@ -204,3 +207,28 @@ def test_disconnect_is_logged_and_frees_the_slot():
     assert app.state.service.in_flight == 0
     sent = asgi_post(app, [], [{"type": "http.request", "body": b"", "more_body": False}])
     assert sent[0]["status"] == 200       # the single slot is free again
+
+
+# ------------------------------------------------------------------------ entry points
+def test_serve_command_without_the_server_extra_is_one_line_error(monkeypatch, capsys):
+    import importlib.util
+
+    from c3dlazy import cli
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "uvicorn" else real(name, *a))
+    assert cli.main(["serve", "--port", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "c3dlazy: serve: needs uvicorn: pip install 'c3dlazy[server]'"
+
+
+@pytest.mark.parametrize("entry", [["-m", "c3dlazy.server"], ["-m", "c3dlazy.cli", "serve"]])
+def test_entry_points_take_the_serve_options(entry):
+    out = subprocess.run([sys.executable, *entry, "--help"], capture_output=True, text=True,
+                         check=True).stdout
+    for option in ("--max-upload", "--read-timeout", "--concurrency", "--max-seconds",
+                   "--idle-timeout", "--linger", "--access-log"):
+        assert option in out
+    bad = subprocess.run([sys.executable, *entry, "--max-upload", "-1"], capture_output=True,
+                         text=True)
+    assert bad.returncode == 2 and "--max-upload" in bad.stderr
