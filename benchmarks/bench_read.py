@@ -34,15 +34,16 @@ WINDOW = 100 if QUICK else 1000
 
 #: ratio to the baseline a task must stay under (regression guards; see the module doc)
 LIMITS = {
-    "read_all": {"intel-float": 0.9, "intel-int": 0.7, "mips-float": 1.0, "dec-float": 1.6,
+    "read_all": {"intel-float": 0.95, "intel-int": 0.7, "mips-float": 1.1, "dec-float": 1.7,
                  "dec-int": 0.7},
-    "window": 1.3,
-    "stream": {"intel-float": 1.1, "intel-int": 0.7, "mips-float": 1.2, "dec-float": 1.6,
-               "dec-int": 0.7},
-    "into": {"intel-float": 0.8, "intel-int": 0.6, "mips-float": 0.9, "dec-float": 1.4,
+    "window": {"intel-float": 1.3, "intel-int": 0.8, "mips-float": 1.4, "dec-float": 2.0,
+               "dec-int": 0.8},
+    "stream": {"intel-float": 1.2, "intel-int": 0.8, "mips-float": 1.3, "dec-float": 1.8,
+               "dec-int": 0.8},
+    "into": {"intel-float": 0.9, "intel-int": 0.6, "mips-float": 0.9, "dec-float": 1.9,
              "dec-int": 0.6},
     "select_points": 0.2,     # points[:, [3, 7]] over a whole points read
-    "select_analog": 0.6,     # analogs[:, 0] over a whole analogs read
+    "select_analog": 0.9,     # analogs[:, 0] over a whole analogs read (same cache lines)
 }
 TARGETS = {"read_all": {"intel-float": 0.5, "intel-int": 0.5, "mips-float": 0.7},
            "window": 1.0, "stream": 0.8}

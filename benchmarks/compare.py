@@ -121,24 +121,25 @@ def best(fns, repeat: int) -> list[float]:
 
 
 # ----------------------------------------------------------------------------- c3dlazy tasks
+def _into(f: c3dlazy.C3DFile, repeat: int) -> float:
+    """Best time to re-read points and analogs into the same two caller buffers."""
+    out_p = np.empty(f.points.shape, np.float32)
+    out_a = np.empty(f.analogs.shape, np.float32)
+    (t,) = best([lambda: (f.points.read(out=out_p), f.analogs.read(out=out_a))], repeat)
+    return t
+
+
 def run_local(path: Path, repeat: int) -> dict[str, float]:
-    """Every task of issue 14 for c3dlazy, against the baseline, in this process."""
+    """Every task of issue 14 for c3dlazy, against the baseline, in this process.
+
+    Windows and selections run first, on a freshly opened file (as a reader that opens a
+    file for a window would), then the whole-file reads; big buffers are freed between.
+    """
     r: dict[str, float] = {}
     with c3dlazy.open(path) as f:
         F, S = f.frame_count, f.analog_samples_per_frame
         file_bytes = F * f.layout.frame_bytes
         r["file_mb"] = (file_bytes + f.layout.data_offset) / 1e6
-        base, read_all, pts, ana = best([
-            lambda: baseline(path, f),
-            lambda: (np.asarray(f.points), np.asarray(f.analogs)),
-            lambda: np.asarray(f.points), lambda: np.asarray(f.analogs)], repeat)
-        r["baseline_s"] = base
-        r["read_all"] = read_all / base
-        out_p = np.empty(f.points.shape, np.float32)
-        out_a = np.empty(f.analogs.shape, np.float32)
-        (into,) = best([lambda: (f.points.read(out=out_p), f.analogs.read(out=out_a))], repeat)
-        r["into_ratio"] = into / base
-        r["into_gbs"] = file_bytes / into / 1e9
         n = min(WINDOW, F)
         ratios = []
         for lo in (0, (F - n) // 2, F - n):
@@ -147,14 +148,23 @@ def run_local(path: Path, repeat: int) -> dict[str, float]:
                         repeat)
             ratios.append(c / b)
         r["win_start"], r["win_mid"], r["win_end"] = ratios
-        b, c = best([lambda: baseline(path, f), lambda: [None for _ in f.iter_chunks()]],
-                    repeat)
-        r["stream"] = c / b
+        base, read_all, pts, ana = best([
+            lambda: baseline(path, f),
+            lambda: (np.asarray(f.points), np.asarray(f.analogs)),
+            lambda: np.asarray(f.points), lambda: np.asarray(f.analogs)], repeat)
+        r["baseline_s"] = base
+        r["read_all"] = read_all / base
         sp, sa = best([lambda: f.points[:, [3, 7]], lambda: f.analogs[:, 0]], repeat)
         r["sel_pts_vs_whole"] = sp / pts
         r["sel_ana_vs_whole"] = sa / ana
         r["sel_pts_share"] = 2 / max(1, f.point_count)
         r["sel_ana_share"] = 1 / max(1, f.analog_channel_count)
+        into = _into(f, repeat)
+        r["into_ratio"] = into / base
+        r["into_gbs"] = file_bytes / into / 1e9
+        b, c = best([lambda: baseline(path, f), lambda: [None for _ in f.iter_chunks()]],
+                    repeat)
+        r["stream"] = c / b
     # the same header and parameter section in front of 10 GB (sparse: no disk used)
     sparse = path.with_name(path.stem + "-sparse10g.c3d")
     with open(path, "rb") as src, open(sparse, "wb") as dst:
