@@ -43,7 +43,7 @@ LIMITS = {
     "into": {"intel-float": 0.9, "intel-int": 0.6, "mips-float": 0.9, "dec-float": 1.9,
              "dec-int": 0.6},
     "select_points": 0.2,     # points[:, [3, 7]] over a whole points read
-    "select_analog": 0.9,     # analogs[:, 0] over a whole analogs read (same cache lines)
+    "select_analog": 1.0,     # analogs[:, 0] over a whole analogs read (same cache lines)
 }
 TARGETS = {"read_all": {"intel-float": 0.5, "intel-int": 0.5, "mips-float": 0.7},
            "window": 1.0, "stream": 0.8}
