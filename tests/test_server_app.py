@@ -44,7 +44,7 @@ def run_app(config: ServerConfig, body_chunks: list[bytes], path: str = "/v1/val
 @pytest.mark.parametrize("field,value", [("max_upload", 0), ("concurrency", 0),
                                          ("read_timeout", 0), ("max_seconds", -1.0),
                                          ("workers", True), ("idle_timeout", 0.0),
-                                         ("inline_bytes", -1)])
+                                         ("inline_bytes", -1), ("linger_bytes", -1)])
 def test_config_refuses_bad_values(field, value):
     with pytest.raises(ValueError, match=field):
         ServerConfig(**{field: value})
@@ -54,6 +54,13 @@ def test_gap_timeout_defaults_to_and_never_exceeds_the_read_timeout():
     assert ServerConfig(read_timeout=7).gap_timeout == 7
     assert ServerConfig(read_timeout=7, idle_timeout=2).gap_timeout == 2
     assert ServerConfig(read_timeout=7, idle_timeout=20).gap_timeout == 7
+
+
+def test_linger_defaults_to_the_upload_limit_and_the_read_timeout():
+    cfg = ServerConfig(max_upload=5 * MiB, read_timeout=9)
+    assert (cfg.linger_limit, cfg.linger_time) == (5 * MiB, 9)
+    cfg = ServerConfig(max_upload=5 * MiB, linger_bytes=0, linger_seconds=0.5)
+    assert (cfg.linger_limit, cfg.linger_time) == (0, 0.5)
 
 
 def test_command_line_options():

@@ -4,7 +4,8 @@ The mix: real corpus files, structure-aware mutants of them (``fuzz.mutate``),
 truncated copies, a few oversized bodies, and some of the small ones sent in tiny
 pieces (1-64 bytes). Shown: every request is answered (200, 4xx or 503 only), the
 service's RSS stays under ``RSS_BOUND`` for the whole run, ``/healthz`` answers
-afterwards with nothing left in flight, the access log has one line per upload, and
+afterwards with nothing left in flight, the access log has one line per request, every
+503 carries ``Retry-After`` (the client honours it, at most 3 attempts), and
 the records of a sample equal the CLI's (``verdict.validate``) on the same bytes.
 """
 
@@ -43,6 +44,7 @@ MAX_UPLOAD_MB = 4
 #: and uvicorn: 168 MB, rounded up to 200 MB for allocator slack.
 RSS_BOUND = 200 * MiB
 SAMPLE = 150
+ATTEMPTS = 3
 WALL_LIMIT = 150.0
 
 
@@ -110,24 +112,47 @@ def service(tmp_path_factory):
     svc.stop()
 
 
-async def send_all(url: str, uploads: list[tuple[str, bytes]]):
-    results: list[tuple[int, dict | None] | BaseException] = [None] * len(uploads)  # type: ignore
+class Outcome:
+    """What the client saw for one upload: the status of every attempt, the last answer."""
+
+    def __init__(self) -> None:
+        self.statuses: list[int] = []
+        self.record: dict | None = None
+        self.error: BaseException | None = None
+        self.retry_after_missing = 0
+
+
+async def send_all(url: str, uploads: list[tuple[str, bytes]]) -> list[Outcome]:
+    """Every upload, IN_FLIGHT at a time; a 503 is retried (at most ATTEMPTS in all) after
+    the Retry-After it carries, outside the in-flight slot, as a polite client does."""
+    outcomes = [Outcome() for _ in uploads]
     gate = asyncio.Semaphore(IN_FLIGHT)
     limits = httpx.Limits(max_connections=IN_FLIGHT, max_keepalive_connections=IN_FLIGHT)
     async with httpx.AsyncClient(base_url=url, timeout=60.0, limits=limits) as client:
         async def one(i: int, kind: str, data: bytes) -> None:
-            async with gate:
-                content = tiny_pieces(data, i) if kind == "pieces" else data
-                try:
-                    r = await client.post("/v1/validate", params={"name": f"u{i}"},
-                                          content=content)
-                    results[i] = (r.status_code, r.json() if r.status_code == 200 else None)
-                except httpx.HTTPError as exc:
-                    results[i] = exc
+            out = outcomes[i]
+            for _ in range(ATTEMPTS):
+                async with gate:
+                    content = tiny_pieces(data, i) if kind == "pieces" else data
+                    try:
+                        r = await client.post("/v1/validate", params={"name": f"u{i}"},
+                                              content=content)
+                    except httpx.HTTPError as exc:
+                        out.error = exc
+                        return
+                out.statuses.append(r.status_code)
+                if r.status_code != 503:
+                    out.record = r.json() if r.status_code == 200 else None
+                    return
+                wait = r.headers.get("retry-after", "")
+                if not wait.isdigit():
+                    out.retry_after_missing += 1
+                    return
+                await asyncio.sleep(int(wait))
         await asyncio.wait_for(asyncio.gather(*(one(i, k, d)
                                                 for i, (k, d) in enumerate(uploads))),
                                WALL_LIMIT)
-    return results
+    return outcomes
 
 
 def test_thousand_uploads_32_in_flight(service):
@@ -138,20 +163,23 @@ def test_thousand_uploads_32_in_flight(service):
     watch.start()
     started = time.monotonic()
     try:
-        results = asyncio.run(send_all(service.url, uploads))
+        outcomes = asyncio.run(send_all(service.url, uploads))
     finally:
         watch.halt.set()
         watch.join(5)
     elapsed = time.monotonic() - started
 
-    failures = [(i, uploads[i][0], r) for i, r in enumerate(results)
-                if not isinstance(r, tuple)]
+    failures = [(i, uploads[i][0], o.error) for i, o in enumerate(outcomes) if o.error]
     assert failures == [], failures[:5]
-    statuses = [r[0] for r in results]
-    assert all(s == 200 or 400 <= s < 500 or s == 503 for s in statuses), set(statuses)
-    by_status = {s: statuses.count(s) for s in set(statuses)}
-    assert by_status.get(200, 0) >= UPLOADS // 2, by_status
-    for (kind, _), s in zip(uploads, statuses, strict=True):
+    assert sum(o.retry_after_missing for o in outcomes) == 0
+    every = [s for o in outcomes for s in o.statuses]
+    assert all(s == 200 or 400 <= s < 500 or s == 503 for s in every), set(every)
+    final = [o.statuses[-1] for o in outcomes]
+    by_status = {s: final.count(s) for s in set(final)}
+    busy = every.count(503)
+    # retried politely, nearly every upload gets through; each failure is a real refusal
+    assert by_status.get(200, 0) >= UPLOADS * 3 // 4, by_status
+    for (kind, _), s in zip(uploads, final, strict=True):
         if kind == "oversize":
             assert s in (413, 503)
 
@@ -159,19 +187,20 @@ def test_thousand_uploads_32_in_flight(service):
     health = service.health()
     assert health["status"] == "ok" and health["in_flight"] == 0
 
-    entries = [e for e in service.wait_log(logged + UPLOADS + 1)[logged:] if e["method"] == "POST"]
-    assert len(entries) == UPLOADS
-    assert sorted(e["status"] for e in entries) == sorted(statuses)
+    entries = [e for e in service.wait_log(logged + len(every) + 1)[logged:]
+               if e["method"] == "POST"]
+    assert len(entries) == len(every)       # one access-log line per request
+    assert sorted(e["status"] for e in entries) == sorted(every)
 
     # a sample of the answered uploads: the record equals the CLI's on the same bytes. An
     # upload is a stream, but one that ends inside the parameter window tells the reader
     # its size before the layout is resolved, as a file does: the record must equal
     # `c3dlazy validate - < FILE` or `c3dlazy validate FILE` (it differs from both if wrong)
-    answered = [i for i, s in enumerate(statuses) if s == 200]
+    answered = [i for i, s in enumerate(final) if s == 200]
     sample = random.Random(7).sample(answered, min(SAMPLE, len(answered)))
     mismatched, as_file = [], 0
     for i in sample:
-        got = record_without_timing(results[i][1])
+        got = record_without_timing(outcomes[i].record)
         data = uploads[i][1]
         if got == plain(verdict.validate(OneWayStream(data), mode="lenient")):
             continue
@@ -180,7 +209,8 @@ def test_thousand_uploads_32_in_flight(service):
             continue
         mismatched.append((i, uploads[i][0]))
     assert mismatched == []
-    print(f"\n{UPLOADS} uploads in {elapsed:.1f} s, statuses {by_status}, "
+    print(f"\n{UPLOADS} uploads ({len(every)} requests, {busy} answered 503 and retried) in "
+          f"{elapsed:.1f} s, final statuses {by_status}, "
           f"peak RSS {watch.peak / MiB:.0f} MB ({watch.samples} samples), "
           f"max loop lag {health['max_loop_lag_ms']:.0f} ms; sample of {len(sample)}: "
           f"{len(sample) - as_file} equal the stream record, {as_file} the file record")

@@ -168,7 +168,7 @@ def _answer(content: Any, status: int, log: dict[str, Any], cfg: ServerConfig,
     (or the client is gone)."""
     if log.get("complete") or log.get("gone"):
         return JSONResponse(content, status_code=status, headers=headers)
-    return EarlyAnswer(content, status, headers or {}, log, cfg.linger_bytes,
+    return EarlyAnswer(content, status, headers or {}, log, cfg.linger_limit,
                        cfg.linger_time if linger is None else linger)
 
 

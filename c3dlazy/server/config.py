@@ -54,8 +54,9 @@ class ServerConfig:
         After an answer given before the body ended, how much of the rest is read
         and discarded (at most) before the connection closes, so that a client
         that writes its whole body before reading still gets the answer; 0 closes
-        at once; ``linger_seconds`` defaults to ``read_timeout`` (the time the body
-        could have taken anyway). Never parsed, never kept.
+        at once; ``linger_bytes`` defaults to ``max_upload`` (a body at most twice the
+        limit still gets its answer) and ``linger_seconds`` to ``read_timeout`` (the
+        time the body could have taken anyway). Never parsed, never kept.
     limits:
         The reader's :class:`~c3dlazy.Limits`.
     """
@@ -71,7 +72,7 @@ class ServerConfig:
     worker_bytes: int = MiB
     chunk_frames: int = 4096
     retry_after: int = 1
-    linger_bytes: int = 4 * MiB
+    linger_bytes: int | None = None
     linger_seconds: float | None = None
     limits: Limits = field(default_factory=Limits)
 
@@ -81,7 +82,7 @@ class ServerConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"ServerConfig.{name} must be a positive int, not {value!r}")
-        for name in ("inline_bytes", "retry_after", "linger_bytes"):
+        for name in ("inline_bytes", "retry_after"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:
                 raise ValueError(f"ServerConfig.{name} must be a non-negative int, not {value!r}")
@@ -89,12 +90,22 @@ class ServerConfig:
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or isinstance(value, bool) or not value > 0:
                 raise ValueError(f"ServerConfig.{name} must be a positive number, not {value!r}")
+        if self.linger_bytes is not None and (isinstance(self.linger_bytes, bool) or not
+                                              isinstance(self.linger_bytes, int) or
+                                              self.linger_bytes < 0):
+            raise ValueError(
+                f"ServerConfig.linger_bytes must be a non-negative int, not {self.linger_bytes!r}")
         if self.linger_seconds is not None and not self.linger_seconds >= 0:
             raise ValueError(
                 f"ServerConfig.linger_seconds must be >= 0, not {self.linger_seconds!r}")
         if self.idle_timeout is not None and not self.idle_timeout > 0:
             raise ValueError(
                 f"ServerConfig.idle_timeout must be positive, not {self.idle_timeout!r}")
+
+    @property
+    def linger_limit(self) -> int:
+        """Bytes an early answer discards at most while the rest of the body drains."""
+        return self.max_upload if self.linger_bytes is None else self.linger_bytes
 
     @property
     def linger_time(self) -> float:
@@ -149,10 +160,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"decoding threads (default {d.workers})")
     parser.add_argument("--chunk", type=int, default=d.chunk_frames, metavar="FRAMES",
                         help=f"frames per decoded chunk (default {d.chunk_frames})")
-    parser.add_argument("--linger", type=_non_negative_megabytes, default=d.linger_bytes,
+    parser.add_argument("--linger", type=_non_negative_megabytes, default=None,
                         metavar="MB", help="after an early answer, MiB of the remaining body "
-                        f"discarded before closing (default {d.linger_bytes // MiB}; 0: close at "
-                        "once)")
+                        "discarded before closing (default: --max-upload; 0: close at once)")
     parser.add_argument("--access-log", default="-", metavar="PATH",
                         help="file for the JSON access log, '-' for standard error")
 
