@@ -121,24 +121,25 @@ def best(fns, repeat: int) -> list[float]:
 
 
 # ----------------------------------------------------------------------------- c3dlazy tasks
+def _into(f: c3dlazy.C3DFile, repeat: int) -> float:
+    """Best time to re-read points and analogs into the same two caller buffers."""
+    out_p = np.empty(f.points.shape, np.float32)
+    out_a = np.empty(f.analogs.shape, np.float32)
+    (t,) = best([lambda: (f.points.read(out=out_p), f.analogs.read(out=out_a))], repeat)
+    return t
+
+
 def run_local(path: Path, repeat: int) -> dict[str, float]:
-    """Every task of issue 14 for c3dlazy, against the baseline, in this process."""
+    """Every task of issue 14 for c3dlazy, against the baseline, in this process.
+
+    Windows and selections run first, on a freshly opened file (as a reader that opens a
+    file for a window would), then the whole-file reads; big buffers are freed between.
+    """
     r: dict[str, float] = {}
     with c3dlazy.open(path) as f:
         F, S = f.frame_count, f.analog_samples_per_frame
         file_bytes = F * f.layout.frame_bytes
         r["file_mb"] = (file_bytes + f.layout.data_offset) / 1e6
-        base, read_all, pts, ana = best([
-            lambda: baseline(path, f),
-            lambda: (np.asarray(f.points), np.asarray(f.analogs)),
-            lambda: np.asarray(f.points), lambda: np.asarray(f.analogs)], repeat)
-        r["baseline_s"] = base
-        r["read_all"] = read_all / base
-        out_p = np.empty(f.points.shape, np.float32)
-        out_a = np.empty(f.analogs.shape, np.float32)
-        (into,) = best([lambda: (f.points.read(out=out_p), f.analogs.read(out=out_a))], repeat)
-        r["into_ratio"] = into / base
-        r["into_gbs"] = file_bytes / into / 1e9
         n = min(WINDOW, F)
         ratios = []
         for lo in (0, (F - n) // 2, F - n):
@@ -147,17 +148,36 @@ def run_local(path: Path, repeat: int) -> dict[str, float]:
                         repeat)
             ratios.append(c / b)
         r["win_start"], r["win_mid"], r["win_end"] = ratios
-        b, c = best([lambda: baseline(path, f), lambda: [None for _ in f.iter_chunks()]],
-                    repeat)
-        r["stream"] = c / b
+        base, read_all, pts, ana = best([
+            lambda: baseline(path, f),
+            lambda: (np.asarray(f.points), np.asarray(f.analogs)),
+            lambda: np.asarray(f.points), lambda: np.asarray(f.analogs)], repeat)
+        r["baseline_s"] = base
+        r["read_all"] = read_all / base
         sp, sa = best([lambda: f.points[:, [3, 7]], lambda: f.analogs[:, 0]], repeat)
         r["sel_pts_vs_whole"] = sp / pts
         r["sel_ana_vs_whole"] = sa / ana
         r["sel_pts_share"] = 2 / max(1, f.point_count)
         r["sel_ana_share"] = 1 / max(1, f.analog_channel_count)
-    bo, co = best([lambda: baseline_open(path), lambda: c3dlazy.open(path).close()], repeat)
+        into = _into(f, repeat)
+        r["into_ratio"] = into / base
+        r["into_gbs"] = file_bytes / into / 1e9
+        b, c = best([lambda: baseline(path, f), lambda: [None for _ in f.iter_chunks()]],
+                    repeat)
+        r["stream"] = c / b
+    # the same header and parameter section in front of 10 GB (sparse: no disk used)
+    sparse = path.with_name(path.stem + "-sparse10g.c3d")
+    with open(path, "rb") as src, open(sparse, "wb") as dst:
+        dst.write(src.read(f.layout.data_offset))
+    os.truncate(sparse, 10 * 2 ** 30)
+    try:
+        bo, co, cs = best([lambda: baseline_open(path), lambda: c3dlazy.open(path).close(),
+                           lambda: c3dlazy.open(sparse, mode="lenient").close()], repeat * 5)
+    finally:
+        os.unlink(sparse)
     r["open_ratio"] = co / bo
     r["open_ms"] = co * 1e3
+    r["open_sparse_ms"] = cs * 1e3
     return r
 
 
@@ -207,7 +227,11 @@ elif tool == "sqzc3d":
             v = mod.read(path, start_frame=lo, frame_count=min(1024, frames - lo))
             v.points; v.analogs
 dt = time.perf_counter() - t
-print(json.dumps({"s": dt, "rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+# VmHWM: this process's own peak (ru_maxrss would carry the forking parent's over exec)
+hwm = [ln for ln in open("/proc/self/status") if ln.startswith("VmHWM")]
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+rss = (int(hwm[0].split()[1]) if hwm else peak) / 1024
+print(json.dumps({"s": dt, "rss_mib": rss}))
 '''
 
 
@@ -260,7 +284,7 @@ def report(kind: str, path: Path, repeat: int, peers: list[str], fresh_repeat: i
     print(f"  analogs[:, 0] vs whole analogs    {r['sel_ana_vs_whole']:.3f} "
           f"(returns {r['sel_ana_share']:.3f} of it)")
     print(f"  open                              {r['open_ratio']:.2f}x the plain header "
-          f"parse, {r['open_ms']:.2f} ms")
+          f"parse, {r['open_ms']:.2f} ms; 10 GB sparse file {r['open_sparse_ms']:.2f} ms")
     tools = ["c3dlazy"] + [p for p in peers if available(p)]
     missing = [p for p in peers if not available(p)]
     if missing:
@@ -286,6 +310,7 @@ def report(kind: str, path: Path, repeat: int, peers: list[str], fresh_repeat: i
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--frames", type=int, default=30000)
+    ap.add_argument("--mb", type=float, default=None, help="file size instead of --frames")
     ap.add_argument("--points", type=int, default=160)
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--fresh-repeat", type=int, default=2)
@@ -300,9 +325,13 @@ def main() -> None:
           f"numpy {np.__version__}, {os.cpu_count()} cpus; files in {folder}; "
           f"best of {args.repeat}, interleaved; ratios = tool / plain numpy (lower is better)")
     for kind in args.kinds.split(","):
-        path = folder / f"{kind}-{args.frames}x{args.points}.c3d"
+        frames = args.frames
+        if args.mb:
+            word = 4 if kind.endswith("float") else 2
+            frames = max(1, int(args.mb * 1e6) // ((4 * args.points + 160) * word))
+        path = folder / f"{kind}-{frames}x{args.points}.c3d"
         if not path.exists():
-            make_file(path, kind, frames=args.frames, points=args.points)
+            make_file(path, kind, frames=frames, points=args.points)
         try:
             report(kind, path, args.repeat, peers, args.fresh_repeat)
         finally:
