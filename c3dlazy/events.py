@@ -12,6 +12,11 @@ Reads parameters only (no frame data). Time to frame, decided per source (6.4):
 The two agree when the first frame is 1. ``frame`` is the index in the stored
 data and may lie outside ``0 .. frames - 1`` (an event outside the stored range);
 it is ``None`` when the time is not finite or the file has no usable rate.
+
+Checks (C3D-FORMAT.md 9.2 row 32), alike in both modes with a WARN: arrays shorter than
+``USED`` clip the events to the shortest (``EVENT_ARRAYS_MISMATCH``); a non-finite time is
+kept as NaN with no frame (``EVENT_TIME_INVALID``). The ``ICONS_IDS`` misspelling is an
+alias in lenient mode only (9.3).
 """
 
 from __future__ import annotations
@@ -100,7 +105,7 @@ def _frame(t: float, rate: float, offset: int) -> int | None:
 def _bad_time(sink: Diagnostics, where: str, i: int, t: float) -> None:
     sink.report("EVENT_TIME_INVALID", where, f"event {i} has the non-finite time {t}; "
                 "kept with time NaN and no frame", raw=t, chosen="nan",
-                severity=Severity.ERROR)
+                severity=Severity.WARN)
 
 
 def _header_events(f: Any, sink: Diagnostics) -> list[Event]:
@@ -186,7 +191,7 @@ def _count(f: Any, group: str, lengths: dict[str, int], sink: Diagnostics) -> in
         n = min(short.values())
         which = ", ".join(f"{k} has {v}" for k, v in short.items())
         sink.report("EVENT_ARRAYS_MISMATCH", group, f"{group}:USED is {used} but {which} "
-                    f"entries; clipped to {n}", raw=used, chosen=n, severity=Severity.ERROR)
+                    f"entries; clipped to {n}", raw=used, chosen=n, severity=Severity.WARN)
         used = n
     return used
 

@@ -36,9 +36,14 @@ Conventions (all arrays in the lab frame, float64, one row per analog sample):
   the mean over those frames (clipped to the stored frames; reported when nothing is left).
 
 Plates that cannot be computed (missing or short arrays, a channel 0 or beyond the channel
-count, non-finite or degenerate corners, a missing calibration matrix) are ``usable=False``
-with the reason in ``diagnostic`` and an ERROR diagnostic (strict mode raises); their arrays
-raise :class:`C3DError`. Other plate types are exposed raw (``fp.raw``) with an INFO.
+count, non-finite or degenerate corners, origin or calibration matrix) are ``usable=False``
+with the reason in ``diagnostic`` and a WARN diagnostic in both modes (C3D-FORMAT.md 9.2
+row 33: strict warns, lenient marks the plate unusable; doing both, an unusable plate gives
+no numbers in either mode): their arrays raise :class:`C3DError`. A ``USED`` beyond
+:data:`MAX_PLATES` builds the first ``MAX_PLATES`` (WARN ``FP_TOO_MANY``). Other plate types
+are exposed raw (``fp.raw``) with an INFO. The misspelled groups ``FORCE_PLATEFORM`` /
+``FORCE_PLATFORMS`` are aliases in lenient mode only (9.3); strict mode reports them and
+has no plates.
 """
 
 from __future__ import annotations
@@ -297,7 +302,7 @@ class _Builder:
         if n > MAX_PLATES:
             self.sink.report("FP_TOO_MANY", f"{self.group.name}:USED", f"{n} plates declared; "
                              f"reading the first {MAX_PLATES}", raw=n, chosen=MAX_PLATES,
-                             severity=Severity.ERROR)
+                             severity=Severity.WARN)
             n = MAX_PLATES
         return n
 
@@ -323,7 +328,7 @@ class _Builder:
         fp.usable = False
         fp.diagnostic = message
         self.sink.report(code, f"{self.group.name} plate {fp.index + 1}", message,
-                         raw=fp.index + 1, chosen="unusable", severity=Severity.ERROR)
+                         raw=fp.index + 1, chosen="unusable", severity=Severity.WARN)
         return fp
 
     @staticmethod

@@ -20,7 +20,12 @@ Validation record (``validate``)::
 
 Info record (``info_record``) also lists ``events`` ([``Event.as_dict()``]) and
 ``force_platforms`` ([{index, type, usable, diagnostic, channels (1-based), corners,
-origin}]); either is ``{"error": {code, message}}`` when strict mode refuses the view.
+origin}]); either is ``{"error": {code, message}}`` when reading the view raises
+:class:`C3DError` (strict mode refusing a parameter value the view decodes, e.g. a VAX
+reserved operand in ``EVENT:TIMES``, C3D-FORMAT.md 9.2 row 30; a value over
+``Limits.max_value_bytes`` in either mode). Inconsistent event arrays and unusable plates
+(9.2 rows 32, 33) are warnings in both modes: the lists are there, plates with
+``usable: false``.
 
 Verdicts: ``valid`` = no diagnostic of severity warn or error; ``warnings`` =
 read, but something was recovered or is inconsistent; ``invalid`` = refused (a
@@ -225,7 +230,8 @@ def _label(source: Any, name: str | None) -> str:
 
 
 def _safe(read: Any) -> Any:
-    """A derived view for the info record; a strict-mode refusal becomes its error record."""
+    """A derived view for the info record; a :class:`C3DError` reading it (a parameter value
+    the view decodes and strict mode refuses, a limit) becomes its error record."""
     try:
         return read()
     except C3DError as exc:

@@ -24,11 +24,6 @@ Rows read differently from C3D-FORMAT.md 9.2 (and why):
 * row 30 -- reserved operands are tested in the frame data (NaN + report, both modes); a
   parameter value decodes to NaN and its consumer judges it (e.g. ``SCALE_INVALID``).
   Why: parameter values are decoded lazily, not by the walk.
-* rows 32, 33 -- 9.2 says strict *warns*; the derived views (``f.events``,
-  ``f.force_platforms``, c3dlazy/events.py and forceplates.py) raise in strict mode when
-  they are accessed (``EVENT_ARRAYS_MISMATCH``, ``FP_CHANNEL_INVALID``); opening, the data
-  and the raw parameters are unaffected. Lenient clips to the shortest array / marks the
-  plate unusable as 9.2 says. Recorded here as implemented (not this module's code).
 """
 
 from __future__ import annotations
@@ -527,8 +522,15 @@ def row31(mode: str) -> None:
         assert len(f.header.events) == 18
 
 
+def _warned(f, *codes: str) -> None:
+    """Each of ``codes`` is reported, and only as WARN (rows 32, 33: "warn" when strict)."""
+    for code in codes:
+        sev = {d.severity for d in f.diagnostics if d.code == code}
+        assert sev == {c3dlazy.Severity.WARN}, (code, _codes(f))
+
+
 def row32(mode: str) -> None:
-    # EVENT:USED 3, 2 labels, a non-finite time
+    # EVENT:USED 3, 2 labels, a non-finite time: strict warns, lenient clips (both do both)
     extra = [group_record("EVENT", 3), int_param("USED", 3, 3),
              param_record("LABELS", 3, -1, (4, 2), char_data(["A", "B"], 4)),
              param_record("TIMES", 3, 4, (2, 3), b"".join(
@@ -536,31 +538,28 @@ def row32(mode: str) -> None:
     with _opens(_base(extra), mode) as f:
         _points_ok(f)                               # opening and the data are unaffected
         assert f.parameters["EVENT:TIMES"].dims == (2, 3)
-        if mode == "strict":
-            with pytest.raises(c3dlazy.C3DError) as e:
-                f.events                            # noqa: B018
-            assert e.value.code == "EVENT_ARRAYS_MISMATCH"
-        else:
-            ev = f.events
-            assert [e.label for e in ev] == ["A", "B"]               # clipped to the shortest
-            assert math.isnan(ev[1].time)
-            assert {"EVENT_ARRAYS_MISMATCH", "EVENT_TIME_INVALID"} <= set(_codes(f))
+        ev = f.events
+        assert [e.label for e in ev] == ["A", "B"]                   # clipped to the shortest
+        assert ev[0].time == np.float32(0.01) and ev[0].frame == 1
+        assert math.isnan(ev[1].time) and ev[1].frame is None
+        _warned(f, "EVENT_ARRAYS_MISMATCH", "EVENT_TIME_INVALID")
 
 
 def row33(mode: str) -> None:
+    # channel 99 of A = 0: strict warns, lenient marks the plate unusable (both do both)
     extra = [group_record("FORCE_PLATFORM", 3), int_param("USED", 3, 1),
              param_record("TYPE", 3, 2, (1,), enc_i16(2)),
              param_record("CHANNEL", 3, 2, (6, 1), b"".join(enc_i16(c) for c in
                                                             (1, 2, 99, 4, 5, 6)))]
     with _opens(_base(extra), mode) as f:
         _points_ok(f)
-        if mode == "strict":
-            with pytest.raises(c3dlazy.C3DError) as e:
-                f.force_platforms                   # noqa: B018
-            assert e.value.code == "FP_CHANNEL_INVALID"
-        else:
-            assert [p.usable for p in f.force_platforms] == [False]   # marked unusable
-            assert "FP_CHANNEL_INVALID" in _codes(f)
+        assert f["FORCE_PLATFORM:CHANNEL"].reshape(-1).tolist() == [1, 2, 99, 4, 5, 6]
+        (fp,) = f.force_platforms
+        assert fp.usable is False                                    # marked unusable
+        _warned(f, "FP_CHANNEL_INVALID")
+        with pytest.raises(c3dlazy.C3DError) as e:                  # no numbers, in any mode
+            fp.forces[0]
+        assert e.value.code == "FP_UNUSABLE"
 
 
 def row34(mode: str) -> None:

@@ -24,14 +24,31 @@ def test_info_lists_events_and_plates(capsys) -> None:
     assert len(rec["events"]) == 7 and len(rec["force_platforms"]) == 3
 
 
-def test_info_shows_a_strict_refusal_of_the_plates(capsys) -> None:
+def test_info_lists_unusable_plates_in_both_modes(capsys) -> None:
+    # CHANNEL (6, 4) for two type-3 plates: C3D-FORMAT.md 9.2 row 33, strict warns too
     path = str(corpus_path("c3d.org/sample_11/evart.c3d"))
-    assert main(["info", "--strict", path]) == 0
-    assert "plates      [FP_PARAM_MISSING]" in capsys.readouterr().out
-    assert main(["info", path]) == 0                        # lenient: per plate
+    for mode in (["--strict"], []):
+        assert main(["info", *mode, path]) == 0
+        out = capsys.readouterr().out
+        assert "plates      4" in out
+        assert "1  type 3  channels []  unusable: CHANNEL declared [6, 4]" in out
+        assert "2  type 3  channels []  unusable: CHANNEL declared [6, 4]" in out
+        assert "3  type 4  channels [13, 14, 15, 16, 17, 18]  usable" in out
+        assert "WARN  FP_PARAM_MISSING" in out
+
+
+def test_info_shows_a_strict_refusal_of_a_view(tmp_path, capsys) -> None:
+    from test_verdict import reserved_operand_views_file
+    path = tmp_path / "reserved.c3d"
+    path.write_bytes(reserved_operand_views_file())
+    assert main(["info", "--strict", str(path)]) == 0
     out = capsys.readouterr().out
-    assert "1  type 3  channels []  unusable: CHANNEL declared [6, 4]" in out
-    assert "3  type 4  channels [13, 14, 15, 16, 17, 18]  usable" in out
+    assert "events      [DEC_RESERVED_OPERAND]" in out
+    assert "plates      [DEC_RESERVED_OPERAND]" in out
+    assert main(["info", str(path)]) == 0                   # lenient: NaN, reported
+    out = capsys.readouterr().out
+    assert "events      1" in out and "frame -" in out
+    assert "plates      1" in out and "unusable" in out
 
 
 @pytest.mark.parametrize("to", ["csv", "npz", "parquet"])

@@ -201,27 +201,34 @@ def test_well_formed_events_in_both_modes() -> None:
             ("parameters", "Foot Off", "Right", 125, 2)]
 
 
-def test_unequal_arrays_clip_lenient_raise_strict() -> None:
+def _warned(f, code: str) -> list:
+    """The ``code`` diagnostics of ``f``; 9.2 rows 32/33 are WARN in both modes."""
+    found = [d for d in f.diagnostics if d.code == code]
+    assert found, f"{code} not reported: {_codes(f)}"
+    assert all(d.severity is c3dlazy.Severity.WARN for d in found), found
+    return found
+
+
+def test_unequal_arrays_clip_to_shortest_with_a_warning_in_both_modes() -> None:
+    # C3D-FORMAT.md 9.2 row 32: strict warns, lenient clips to the shortest -- both clip
     data = _event_file(used=3, times=[0.5, 1.0, 1.5], labels=["A", "B"])
-    with c3dlazy.open(data, mode="strict") as f:
-        with pytest.raises(c3dlazy.C3DError) as ei:
-            f.events  # noqa: B018
-        assert ei.value.code == "EVENT_ARRAYS_MISMATCH"
-    with c3dlazy.open(data, mode="lenient") as f:
-        assert [e.label for e in f.events] == ["A", "B"]
-        assert "EVENT_ARRAYS_MISMATCH" in _codes(f)
+    for mode in ("strict", "lenient"):
+        with c3dlazy.open(data, mode=mode) as f:
+            ev = list(f.events)
+            assert [(e.label, e.time, e.frame) for e in ev] == [("A", 0.5, 50), ("B", 1.0, 100)]
+            (d,) = _warned(f, "EVENT_ARRAYS_MISMATCH")
+            assert (d.raw, d.chosen) == (3, 2)
 
 
 def test_non_finite_times_reported() -> None:
     data = _event_file(used=2, times=[math.nan, 1.0], labels=["A", "B"])
-    with c3dlazy.open(data, mode="strict") as f:
-        with pytest.raises(c3dlazy.C3DError) as ei:
-            f.events  # noqa: B018
-        assert ei.value.code == "EVENT_TIME_INVALID"
-    with c3dlazy.open(data, mode="lenient") as f:
-        ev = list(f.events)
-        assert math.isnan(ev[0].time) and ev[0].frame is None and ev[1].frame == 100
-        assert "EVENT_TIME_INVALID" in _codes(f)
+    for mode in ("strict", "lenient"):
+        with c3dlazy.open(data, mode=mode) as f:
+            ev = list(f.events)
+            assert [e.label for e in ev] == ["A", "B"]
+            assert math.isnan(ev[0].time) and ev[0].frame is None and ev[1].frame == 100
+            (d,) = _warned(f, "EVENT_TIME_INVALID")
+            assert d.where == "EVENT:TIMES" and math.isnan(d.raw)
 
 
 def test_non_finite_header_time_reported() -> None:
@@ -229,12 +236,10 @@ def test_non_finite_header_time_reported() -> None:
     data[304:308] = struct.pack("<f", math.inf)
     for mode in ("strict", "lenient"):
         with c3dlazy.open(bytes(data), mode=mode) as f:
-            if mode == "strict":
-                with pytest.raises(c3dlazy.C3DError, match="EVENT_TIME_INVALID"):
-                    f.events  # noqa: B018
-            else:
-                (e,) = f.events
-                assert e.label == "RHS" and math.isnan(e.time) and e.frame is None
+            (e,) = f.events
+            assert e.label == "RHS" and math.isnan(e.time) and e.frame is None
+            (d,) = _warned(f, "EVENT_TIME_INVALID")
+            assert d.raw == math.inf
 
 
 def test_one_dimensional_times_are_seconds() -> None:
@@ -258,10 +263,11 @@ def test_icons_ids_misspelling_is_an_alias_in_lenient_mode_only() -> None:
 def test_used_beyond_arrays_from_a_hostile_count() -> None:
     # USED = -1 reads 65535 (7.2): clipped to the one entry that exists, never 65535 events
     data = _event_file(used=-1, times=[0.5], labels=["A"])
-    with c3dlazy.open(data, mode="lenient") as f:
-        assert len(f.events) == 1
-    with c3dlazy.open(data, mode="strict") as f, pytest.raises(c3dlazy.C3DError):
-        f.events  # noqa: B018
+    for mode in ("strict", "lenient"):
+        with c3dlazy.open(data, mode=mode) as f:
+            assert [(e.label, e.frame) for e in f.events] == [("A", 50)]
+            (d,) = _warned(f, "EVENT_ARRAYS_MISMATCH")
+            assert (d.raw, d.chosen) == (65535, 1)
 
 
 def test_event_as_dict_is_json_safe() -> None:

@@ -297,7 +297,8 @@ def _plate_file(tmp_path, *, group: str = "FORCE_PLATFORM", kind: int = 2,
         "CORNERS": ParamSpec([float(c) for c in corners], "float",
                              dims=(3, len(corners) // 3, 1) if len(corners) % 3 == 0
                              else (len(corners),)),
-        "ORIGIN": ParamSpec([float(o) for o in origin], "float", dims=(3, 1)),
+        "ORIGIN": ParamSpec([float(o) for o in origin], "float",
+                            dims=(3, 1) if len(origin) == 3 else (len(origin),)),
     }}
     if cal is not None:
         params[group]["CAL_MATRIX"] = ParamSpec(list(np.ravel(cal, order="F")), "float",
@@ -311,18 +312,28 @@ def _plate_file(tmp_path, *, group: str = "FORCE_PLATFORM", kind: int = 2,
     return out
 
 
-def _both_modes(path: str, code: str):
-    with c3dlazy.open(path, mode="strict") as f:
-        with pytest.raises(c3dlazy.C3DError) as ei:
-            f.force_platforms  # noqa: B018
-        assert ei.value.code == code
-    f = c3dlazy.open(path, mode="lenient")
-    (fp,) = f.force_platforms
-    assert not fp.usable and fp.diagnostic
-    assert code in [d.code for d in f.diagnostics]
-    with pytest.raises(c3dlazy.C3DError):
-        fp.forces[:3]
-    return f, fp
+def _unusable(f, fp, code: str) -> None:
+    """C3D-FORMAT.md 9.2 row 33: the plate is marked unusable with a WARN ``code`` (strict
+    warns, lenient marks it unusable: both do both); it gives no numbers, only C3DError."""
+    assert fp.usable is False and fp.diagnostic
+    found = [d for d in f.diagnostics if d.code == code]
+    assert [(d.severity, d.message) for d in found] == [(c3dlazy.Severity.WARN, fp.diagnostic)]
+    for name in ("forces", "moments", "center_of_pressure", "free_moment"):
+        with pytest.raises(c3dlazy.C3DError, match="FP_UNUSABLE"):
+            getattr(fp, name)[:3]
+    with pytest.raises(c3dlazy.C3DError, match="FP_UNUSABLE"):
+        fp.from_channels(np.zeros((3, len(fp.channels))))
+
+
+def _both_modes(path: str, code: str, check=None) -> None:
+    """Open ``path`` in each mode: its one plate is unusable alike; ``check(f, fp)`` more."""
+    for mode in ("strict", "lenient"):
+        with c3dlazy.open(path, mode=mode) as f:
+            (fp,) = f.force_platforms
+            _unusable(f, fp, code)
+            np.testing.assert_array_equal(f.parameters["FORCE_PLATFORM:USED"].value, 1)
+            if check is not None:
+                check(f, fp)
 
 
 def test_well_formed_written_plate(tmp_path) -> None:
@@ -376,9 +387,11 @@ def test_channel_zero_or_beyond_a(tmp_path) -> None:
 
 
 def test_negative_channel_reads_unsigned_then_range_checked(tmp_path) -> None:
-    f, fp = _both_modes(_plate_file(tmp_path, channel=(1, 2, 3, 4, 5, -2)), "FP_CHANNEL_INVALID")
-    assert "65534" in fp.diagnostic
-    assert any(e.field.startswith("FORCE_PLATFORM:CHANNEL") for e in f.unsigned.evidence)
+    def check(f, fp) -> None:
+        assert "65534" in fp.diagnostic
+        assert any(e.field.startswith("FORCE_PLATFORM:CHANNEL") for e in f.unsigned.evidence)
+
+    _both_modes(_plate_file(tmp_path, channel=(1, 2, 3, 4, 5, -2)), "FP_CHANNEL_INVALID", check)
 
 
 def test_short_channel_array(tmp_path) -> None:
@@ -392,8 +405,16 @@ def test_short_or_non_finite_corners(tmp_path) -> None:
     _both_modes(_plate_file(tmp_path, corners=[0.0] * 12), "FP_CORNERS_INVALID")
 
 
+def test_short_or_non_finite_origin(tmp_path) -> None:
+    _both_modes(_plate_file(tmp_path, origin=(0.0, -40.0)), "FP_ORIGIN_INVALID")
+    _both_modes(_plate_file(tmp_path, origin=(0.0, math.inf, -40.0)), "FP_ORIGIN_INVALID")
+
+
 def test_type4_without_cal_matrix(tmp_path) -> None:
     _both_modes(_plate_file(tmp_path, kind=4), "FP_CAL_MATRIX_INVALID")
+    cal = np.eye(6)
+    cal[2, 3] = math.nan
+    _both_modes(_plate_file(tmp_path, kind=4, cal=cal), "FP_CAL_MATRIX_INVALID")
 
 
 def test_used_beyond_type_entries(tmp_path) -> None:
@@ -404,11 +425,38 @@ def test_used_beyond_type_entries(tmp_path) -> None:
     with c3dlazy.open(bytes(raw)) as f:
         at = f.parameters["FORCE_PLATFORM:USED"].data_offset
     raw[at:at + 2] = (3).to_bytes(2, "little")
-    with c3dlazy.open(bytes(raw), mode="strict") as f, pytest.raises(c3dlazy.C3DError):
-        f.force_platforms  # noqa: B018
-    with c3dlazy.open(bytes(raw), mode="lenient") as f:
-        plates = f.force_platforms
-        assert [fp.usable for fp in plates] == [True, False, False]
+    for mode in ("strict", "lenient"):
+        with c3dlazy.open(bytes(raw), mode=mode) as f:
+            plates = f.force_platforms
+            assert [fp.usable for fp in plates] == [True, False, False]
+            ch = np.asarray(f.analogs, dtype=np.float64)
+            F, *_ = _reference(2, ch, [0.0, 0.0, -40.0], None)
+            np.testing.assert_allclose(plates[0].forces[:], F, rtol=1e-9)
+            found = [d for d in f.diagnostics if d.code == "FP_PARAM_MISSING"]
+            assert [d.severity for d in found] == [c3dlazy.Severity.WARN] * 2
+            for fp in plates[1:]:
+                assert fp.diagnostic in [d.message for d in found]
+                with pytest.raises(c3dlazy.C3DError, match="FP_UNUSABLE"):
+                    fp.forces[:3]
+
+
+def test_hostile_used_builds_at_most_max_plates(tmp_path) -> None:
+    # USED -1 reads 65535 (7.2): more plates than any CHANNEL column can describe (dims are
+    # bytes, 9.2 row 33 "USED <= columns"); both modes build MAX_PLATES and warn
+    from c3dlazy.forceplates import MAX_PLATES
+    path = _plate_file(tmp_path, used=1)
+    with open(path, "rb") as fh:
+        raw = bytearray(fh.read())
+    with c3dlazy.open(bytes(raw)) as f:
+        at = f.parameters["FORCE_PLATFORM:USED"].data_offset
+    raw[at:at + 2] = b"\xff\xff"
+    for mode in ("strict", "lenient"):
+        with c3dlazy.open(bytes(raw), mode=mode) as f:
+            plates = f.force_platforms
+            assert len(plates) == MAX_PLATES < 65535
+            assert plates[0].usable and not any(fp.usable for fp in plates[1:])
+            (d,) = [d for d in f.diagnostics if d.code == "FP_TOO_MANY"]
+            assert (d.severity, d.raw, d.chosen) == (c3dlazy.Severity.WARN, 65535, MAX_PLATES)
 
 
 def test_vendor_type_is_raw_only(tmp_path) -> None:

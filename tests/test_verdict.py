@@ -59,6 +59,56 @@ def test_info_record_lists_events_and_plates() -> None:
     assert [e["frame"] for e in rec["events"]][:2] == [77, 158]    # round(t*120)+1-300
     assert [(p["type"], p["channels"][:2], p["usable"]) for p in rec["force_platforms"]] == [
         (2, [1, 2], True), (2, [7, 8], True), (2, [13, 14], True)]
-    with c3dlazy.open(corpus_path("c3d.org/sample_11/evart.c3d"), mode="strict") as f:
+    # evart.c3d declares CHANNEL (6, 4) for two type-3 plates (8 rows needed): C3D-FORMAT.md
+    # 9.2 row 33, strict warns, so both modes list the plates with those two unusable
+    for mode in ("strict", "lenient"):
+        with c3dlazy.open(corpus_path("c3d.org/sample_11/evart.c3d"), mode=mode) as f:
+            rec = json.loads(json.dumps(info_record(f), allow_nan=False))
+        assert [(p["index"], p["type"], p["usable"]) for p in rec["force_platforms"]] == [
+            (1, 3, False), (2, 3, False), (3, 4, True), (4, 4, True)]
+        assert "CHANNEL declared [6, 4]" in rec["force_platforms"][0]["diagnostic"]
+        assert [(d["code"], d["severity"]) for d in rec["diagnostics"]
+                if d["code"] == "FP_PARAM_MISSING"] == [("FP_PARAM_MISSING", "warn")] * 2
+
+
+def reserved_operand_views_file() -> bytes:
+    """A DEC file whose ``EVENT:TIMES`` and ``FORCE_PLATFORM:TYPE`` hold a VAX reserved
+    operand: a real parameter strict mode refuses (C3D-FORMAT.md 9.2 row 30) when the view
+    decodes it; lenient reads NaN."""
+    from conftest import (
+        build_c3d,
+        char_data,
+        enc_real,
+        group_record,
+        int_param,
+        param_record,
+        real_param,
+    )
+    reserved = bytes([0x00, 0x80, 0x00, 0x00])                      # e = 0, s = 1
+    recs = [group_record("POINT", 1), int_param("USED", 1, 0, fmt="dec"),
+            real_param("SCALE", 1, -1.0, fmt="dec"), real_param("RATE", 1, 100.0, fmt="dec"),
+            int_param("FRAMES", 1, 0, fmt="dec"),
+            group_record("EVENT", 2), int_param("USED", 2, 1, fmt="dec"),
+            param_record("LABELS", 2, -1, (4, 1), char_data(["A"], 4)),
+            param_record("TIMES", 2, 4, (2, 1), enc_real(0.0, "dec") + reserved),
+            group_record("FORCE_PLATFORM", 3), int_param("USED", 3, 1, fmt="dec"),
+            param_record("TYPE", 3, 4, (1,), reserved)]
+    return build_c3d(recs, fmt="dec", scale=-1.0)
+
+
+def test_info_record_keeps_a_strict_refusal_of_a_view() -> None:
+    import c3dlazy
+    from c3dlazy.verdict import info_record
+    data = reserved_operand_views_file()
+    with c3dlazy.open(data, mode="strict") as f:
         rec = info_record(f)
-    assert rec["force_platforms"]["error"]["code"] == "FP_PARAM_MISSING"
+    for view, field in (("events", "EVENT:TIMES"), ("force_platforms", "FORCE_PLATFORM:TYPE")):
+        assert rec[view]["error"]["code"] == "DEC_RESERVED_OPERAND"
+        assert f"field {field}," in rec[view]["error"]["message"]
+    with c3dlazy.open(data, mode="lenient") as f:
+        rec = info_record(f)
+    (ev,) = rec["events"]
+    assert ev["label"] == "A" and ev["time"] is None and ev["frame"] is None
+    (fp,) = rec["force_platforms"]
+    assert fp["usable"] is False
+    assert "DEC_RESERVED_OPERAND" in [d["code"] for d in rec["diagnostics"]]

@@ -59,7 +59,7 @@ def print_info(info: dict[str, Any]) -> None:
 
 
 def _print_events(events: Any, header_events: list) -> None:
-    if isinstance(events, dict):                 # strict mode refused the view
+    if isinstance(events, dict):                 # reading the view raised (verdict._safe)
         print(f"  events      {events['error']['message']}")
         return
     if not events:
