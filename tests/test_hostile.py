@@ -241,7 +241,7 @@ def test_time_is_linear_in_the_parameter_section(kind: str) -> None:
     def best(nbytes: int) -> float:
         data = seeds.raw_c3d(_section(kind, nbytes), points=0, last=0)
         times = []
-        for _ in range(2):
+        for _ in range(5):           # best of 5: a loaded machine inflates single runs
             t0 = time.perf_counter()
             run("linear time", data)
             times.append(time.perf_counter() - t0)
