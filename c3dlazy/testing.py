@@ -99,8 +99,12 @@ class C3DSample:
         if self.tolerance == 0:
             assert np.array_equal(pts[~inval], self.points[~inval])
         elif (~inval).any():
-            err = np.abs(pts[~inval] - self.points[~inval]).max()
-            assert err <= self.tolerance, (err, self.tolerance)
+            # scale/2 from the quantisation, plus the float32 rounding of the decoded
+            # product int16 x scale (half an ulp of |x|, 2**-24 relative)
+            want = self.points[~inval]
+            err = np.abs(pts[~inval] - want)
+            tol = self.tolerance + np.abs(want) * 2.0 ** -24
+            assert np.all(err <= tol), (err.max(), self.tolerance)
         res = np.asarray(f.residuals[:], dtype=np.float64)
         assert np.allclose(res, self.residuals, rtol=1e-6, atol=1e-9, equal_nan=True)
         assert np.array_equal(np.asarray(f.camera_masks[:]), self.camera_masks)
