@@ -253,23 +253,36 @@ def test_stalled_upload_is_cut_at_the_idle_timeout(service):
 
 
 # ------------------------------------------------------------------------ concurrency
-@requires_corpus
-def test_one_upload_over_the_concurrency_gets_503_with_retry_after(service, client):
-    data = small_corpus_file().read_bytes()
+def _busy_round(service, client, data: bytes) -> httpx.Response | None:
+    """Hold every slot with trickling uploads, then POST once more; None if the slots were
+    not all held before the tricklers reached the read timeout (a heavily loaded machine)."""
     holders: list = [None] * CONCURRENCY
     threads = [threading.Thread(target=_slow_client, args=(service.port, data, holders, i))
                for i in range(CONCURRENCY)]
     for t in threads:
         t.start()
     try:
-        assert service.wait_in_flight(CONCURRENCY, wait=READ_TIMEOUT) == CONCURRENCY
-        r = client.post("/v1/validate", content=data)
-        assert r.status_code == 503
-        assert r.headers["retry-after"] == "1"
-        assert r.json()["error"]["code"] == "BUSY"
+        if service.wait_in_flight(CONCURRENCY, wait=READ_TIMEOUT / 2) != CONCURRENCY:
+            return None
+        return client.post("/v1/validate", content=data)
     finally:
         for t in threads:
             t.join(READ_TIMEOUT + 25)
+
+
+@requires_corpus
+def test_one_upload_over_the_concurrency_gets_503_with_retry_after(service, client):
+    data = small_corpus_file().read_bytes()
+    r = None
+    for _ in range(3):                   # bounded: at most 3 rounds of about 3 s
+        r = _busy_round(service, client, data)
+        if r is not None:
+            break
+        assert service.wait_in_flight(0) == 0
+    assert r is not None, "never had all slots held"
+    assert r.status_code == 503
+    assert r.headers["retry-after"] == "1"
+    assert r.json()["error"]["code"] == "BUSY"
     assert service.wait_in_flight(0) == 0
     assert client.post("/v1/validate", content=data).status_code == 200
 
@@ -301,6 +314,10 @@ def test_clients_that_disconnect_mid_upload_leave_no_leak(service, client):
             rss_max = max(rss_max, service.rss())
     assert service.wait_in_flight(0) == 0
     rss1, fds1 = service.rss(), service.fds()
+    deadline = time.monotonic() + 10     # the server may still be closing the last sockets
+    while fds1 > fds0 + 2 and time.monotonic() < deadline:
+        time.sleep(0.1)
+        fds1 = service.fds()
     entries = service.access_log()[before:]
     assert sum(e["code"] == "CLIENT_DISCONNECTED" and e["status"] == 400
                for e in entries) == 200
