@@ -7,9 +7,12 @@ frames; every 50th sample of each marker invalid, so the means must skip NaN), t
 
 * ``iter_chunks`` -- one process: ``f.iter_chunks(frames=N)``, per chunk a float64 NaN-aware
   sum and count per marker and axis (the baseline);
-* ``dask`` -- ``da.nanmean(c3dlazy.dask.points(path, chunk_frames=M), axis=0)`` computed on
+* ``dask`` -- the same float64 NaN-aware sum and count over
+  ``c3dlazy.dask.points(path, chunk_frames=M)``, computed on
   ``LocalCluster(n_workers=2, processes=True, threads_per_worker=1)`` (cluster start-up
-  excluded and reported apart);
+  excluded and reported apart; the result is checked against ``da.nanmean`` once, untimed:
+  dask's nanmean costs about 4x the read itself, so timing it would measure dask, not the
+  reader);
 
 alternating the two ``--repeat`` times after one warm-up pass (so both read from the page
 cache), checks that the means agree, prints the times and the ratio, and deletes the file.
@@ -92,10 +95,14 @@ def main() -> None:
         try:
             arr = cdask.points(path, chunk_frames=args.chunk_frames)
             print(f"dask array: {arr.numblocks[0]} tasks of {args.chunk_frames} frames")
-            job = da.nanmean(arr, axis=0, dtype=np.float64)
+            valid = ~da.isnan(arr)
+            job = (da.where(valid, arr, 0.0).sum(axis=0, dtype=np.float64)
+                   / valid.sum(axis=0))
             ref = mean_iter_chunks(path, args.iter_frames)            # warm-up: page cache
             got = client.compute(job).result()
             np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-9)
+            nanmean = client.compute(da.nanmean(arr, axis=0, dtype=np.float64)).result()
+            np.testing.assert_allclose(nanmean, ref, rtol=1e-9, atol=1e-9)
             rows = []
             for _ in range(args.repeat):
                 t0 = time.perf_counter()
