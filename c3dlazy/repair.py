@@ -23,7 +23,9 @@ misspellings, orphans, more than 7 dimensions), repair writes the reader's decis
 
 What the format cannot say is reported, not hidden: a valid point whose residual the
 reader could not decode (``W4_NONSTANDARD``) is written with residual 0; a file without a
-usable point rate is written with the rate the report names.
+usable point rate is written with the rate the report names (``RATE_INVALID``). An analog
+rate the reader derived as point rate x S (float64) is written as the float32
+``ANALOG:RATE``, so it can differ in the last float32 bit.
 """
 
 from __future__ import annotations
@@ -246,7 +248,7 @@ class _AnalogPlan:
     unsigned: bool
 
 
-def _analog_plan(f: Any, fixes: list[Fix]) -> _AnalogPlan:
+def _analog_plan(f: Any, fixes: list[Fix], out_proc: str) -> _AnalogPlan:
     lay = f.layout
     A = lay.analog_channel_count
     if not A:
@@ -260,6 +262,13 @@ def _analog_plan(f: Any, fixes: list[Fix]) -> _AnalogPlan:
                  np.all(np.isfinite(np.float32(fac))) and np.all(np.float32(fac) != 0))
     if lay.storage == "int" and cal.unsigned is not None:
         exact = False
+    tiny = np.finfo(np.float32).tiny
+    f32 = np.abs(np.float32(fac))
+    if out_proc == "dec" and np.any((f32 > 0) & (f32 < tiny)):
+        c = int(np.argmax((f32 > 0) & (f32 < tiny)))
+        raise UnrepresentableError(
+            f"analog channel {c}: SCALE x GEN_SCALE = {fac[c]:g} is below what VAX F holds",
+            code="UNREPRESENTABLE", where="ANALOG:SCALE")
     if exact:
         return _AnalogPlan(lay.storage, True, fac.astype(np.float32), off.astype(np.int64),
                            unsigned)
@@ -355,7 +364,7 @@ def repair(src: Any, dst: Any, *, processor: str | None = None) -> RepairReport:
         out_proc = processor or f.processor
         fixes: list[Fix] = []
         groups = _carry_groups(f, FORMATS[out_proc], fixes)
-        plan = _analog_plan(f, fixes)
+        plan = _analog_plan(f, fixes, out_proc)
         rate, arate = _rates(f, fixes)
         kwargs = _writer_kwargs(f, plan, groups, out_proc)
         try:

@@ -227,8 +227,10 @@ def _check_repair(data: bytes) -> str:
             assert not bad, (bad, report)
             for attr in ("frame_count", "point_count", "analog_channel_count", "first_frame",
                          "point_labels", "analog_labels") + \
-                    (() if rates_fixed else ("point_rate", "analog_rate")):
+                    (() if rates_fixed else ("point_rate",)):
                 assert getattr(src, attr) == getattr(dst, attr), attr
+            if not rates_fixed:      # a derived analog rate is written as a float32 (module doc)
+                assert np.float32(src.analog_rate) == np.float32(dst.analog_rate)
             assert _events(src) == _events(dst)
             for attr in ("points", "camera_masks", "analogs", "residuals"):
                 try:
