@@ -266,11 +266,11 @@ def _make_params(name: str, spec: Any, gid: int) -> list[_Rec]:
             return [rec(-1, dims, b.ljust(math.prod(dims), b" "))]
         if isinstance(value, np.ndarray):
             arr = value
-            flat = [s for s in arr.ravel(order="F").tolist()]
+            strings = list(arr.ravel(order="F").tolist())
             if dims is None:
-                w = max((len(_text(s)) for s in flat), default=0)
-                dims = (w,) + arr.shape
-            _, d, data = _char_param(name, flat, width=dims[0] if dims else 1, dims=dims)
+                w = max((len(_text(s)) for s in strings), default=0)
+                dims = (w, *arr.shape)
+            _, d, data = _char_param(name, strings, width=dims[0] if dims else 1, dims=dims)
             return [rec(-1, d, data)]
         items = list(value)
         if dims is not None:
@@ -293,12 +293,12 @@ def _make_params(name: str, spec: Any, gid: int) -> list[_Rec]:
             tcode = 1
         else:
             tcode = 2
+    parts: list[tuple[str, np.ndarray, tuple[int, ...]]]
     if dims is not None:
-        flat = arr.reshape(-1, order="F")
-        if flat.size != math.prod(dims):
-            raise ValueError(f"{name}: {flat.size} values for dims {dims}")
-        shape_dims = tuple(dims)
-        parts = [(name, flat, shape_dims)]
+        values = arr.reshape(-1, order="F")
+        if values.size != math.prod(dims):
+            raise ValueError(f"{name}: {values.size} values for dims {dims}")
+        parts = [(name, values, tuple(dims))]
     elif arr.ndim == 0:
         parts = [(name, arr.reshape(1), ())]
     elif arr.ndim == 1 and arr.size > 255:
@@ -306,22 +306,21 @@ def _make_params(name: str, spec: Any, gid: int) -> list[_Rec]:
     else:
         parts = [(name, arr.reshape(-1, order="F"), arr.shape)]
     out = []
-    for nm, flat, d in parts:
+    for nm, values, d in parts:
         if tcode == 4:
-            v = np.asarray(flat, dtype=np.float64)
-            v32 = v.astype(np.float32)
+            v32 = np.asarray(values, dtype=np.float64).astype(np.float32)
             out.append(rec(4, d, v32, nm.encode("ascii")))
         elif tcode == 2:
-            v = np.asarray(flat)
-            if v.dtype.kind == "f":
-                if not np.all(np.isfinite(v)) or not np.all(v == np.round(v)):
-                    raise ValueError(f"{nm}: non-integral value for an int parameter")
+            v = np.asarray(values)
+            if v.dtype.kind == "f" and (not np.all(np.isfinite(v))
+                                        or not np.all(v == np.round(v))):
+                raise ValueError(f"{nm}: non-integral value for an int parameter")
             v = v.astype(np.int64)
             if v.size and (v.min() < -32768 or v.max() > 65535):
                 raise ValueError(f"{nm}: value out of the 16-bit range")
             out.append(rec(2, d, v, nm.encode("ascii")))
         elif tcode == 1:
-            v = np.asarray(flat).astype(np.int64)
+            v = np.asarray(values).astype(np.int64)
             if v.size and (v.min() < -128 or v.max() > 255):
                 raise ValueError(f"{nm}: value out of the byte range")
             out.append(rec(1, d, (v & 0xFF).astype(np.uint8).tobytes(), nm.encode("ascii")))
@@ -451,7 +450,7 @@ class Writer:
             S = int(analog_samples_per_frame)
         elif analog_rate is not None and self.A:
             r = float(analog_rate) / self.point_rate
-            S = int(round(r))
+            S = round(r)
             if S < 1 or abs(r - S) > 1e-6 * max(1.0, r):
                 raise ValueError(f"analog_rate / point_rate = {r:g} is not an integer; give "
                                  "analog_samples_per_frame")
@@ -652,7 +651,7 @@ class Writer:
             if pts.ndim != 3 or pts.shape[1:] != (P, 3):
                 raise ValueError(f"points must have shape (n, {P}, 3), not {pts.shape}")
             n = pts.shape[0]
-        invalid = ~np.isfinite(pts).all(axis=2)
+        invalid = np.asarray(~np.isfinite(pts).all(axis=2))
         ascale = abs(self.scale)
         if residuals is None:
             res = np.zeros((n, P), np.int64)
@@ -811,7 +810,7 @@ def write(target: Any, points: Any = None, *, residuals: Any = None, camera_mask
         if pts.ndim != 3 or pts.shape[2] != 3:
             raise ValueError(f"points must have shape (frames, points, 3), not {pts.shape}")
         F, P = pts.shape[0], pts.shape[1]
-        if A and S is None:
+        if an is not None and A and S is None:
             if F == 0:
                 S = None
             elif an.shape[0] % F:
@@ -824,7 +823,7 @@ def write(target: Any, points: Any = None, *, residuals: Any = None, camera_mask
             raise ValueError("give points and/or analogs")
         if S is None:
             r = (analog_rate or point_rate) / point_rate
-            S = int(round(r))
+            S = round(r)
         F = an.shape[0] // S if S else 0
     if storage == "int" and scale is None:
         m = float(np.nanmax(np.abs(np.where(np.isfinite(pts), pts, np.nan)))) \
@@ -1141,9 +1140,10 @@ def copy(src: Any, dst: Any, *, processor: str | None = None, pad: bool = False)
     and locked flag; ``POINT:DATA_START`` is updated. The header keeps its stated
     values (frames, rate, events...) except the parameter and data pointers and the
     counts the reader decided (points, analog values per frame, samples per frame,
-    the storage sign of the scale, a frame range counted from the size). A copy without frames has no size to settle a
-    conflict the source's size settled: there ``POINT:USED``, ``ANALOG:USED`` and
-    ``POINT:SCALE`` are rewritten to the reader's decisions. The data are the
+    the storage sign of the scale, a frame range counted from the size). A copy without
+    frames has no size to settle a conflict the source's size settled: there
+    ``POINT:USED``, ``ANALOG:USED`` and ``POINT:SCALE`` are rewritten to the reader's
+    decisions. The data are the
     ``f.frame_count`` frames the reader resolves; when it counted them from the file
     size, header words 4-5 state that count (else, where 16 bits cannot, one zero block
     follows block-aligned data so trailing all-zero frames are not taken for padding).

@@ -271,9 +271,9 @@ def test_int_storage_auto_scale_and_limits():
         write(io.BytesIO(), pts, point_rate=10.0, storage="int", scale=0.01)
     with pytest.raises(ValueError, match="7 bits"):
         write(io.BytesIO(), pts, camera_masks=[[128]], point_rate=10.0)
-    with pytest.raises(ValueError, match="0..255"):
+    with pytest.raises(ValueError, match=r"0\.\.255"):
         write(io.BytesIO(), pts, residuals=[[300.0]], point_rate=10.0)
-    with pytest.raises(ValueError, match="-32768..32767"):
+    with pytest.raises(ValueError, match=r"-32768\.\.32767"):
         write(io.BytesIO(), pts, analogs=[[40000.0]], point_rate=10.0, storage="int", scale=1,
               raw_analogs=True)
 
@@ -349,7 +349,7 @@ def test_header_events():
         assert [(e.label, e.time, e.display) for e in f.header.events] == ev
         assert f.header.event_label_key == 12345
     with pytest.raises(ValueError, match="18"):
-        write(io.BytesIO(), np.zeros((1, 1, 3)), point_rate=1.0, events=ev + [("X", 0.0)])
+        write(io.BytesIO(), np.zeros((1, 1, 3)), point_rate=1.0, events=[*ev, ("X", 0.0)])
     with pytest.raises(ValueError, match="4 characters"):
         write(io.BytesIO(), np.zeros((1, 1, 3)), point_rate=1.0, events=[("TOOLONG", 0.0)])
 
