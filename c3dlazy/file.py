@@ -383,7 +383,7 @@ class C3DFile:
             np.copyto(out, got)
             return out
 
-        specs = {
+        specs: dict[str, tuple[tuple[int, ...], Any, Any, int]] = {
             "points": ((F, P, 3), np.float32, lambda r, s, o=None: pts(r, s, 0, o), 1),
             "residuals": ((F, P), np.float32, lambda r, s, o=None: pts(r, s, 1, o), 1),
             "camera_masks": ((F, P), np.uint8, lambda r, s, o=None: pts(r, s, 2, o), 1),
