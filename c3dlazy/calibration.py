@@ -10,6 +10,8 @@ strict mode only reports that evidence.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from .decode import AnalogCalibration, decode_raw_analogs
@@ -35,6 +37,16 @@ def _per_channel(values: np.ndarray, n: int, default: float, key: str,
     out = np.full(n, default, dtype=np.float64)
     out[:values.size] = values
     return out
+
+
+def _median(a: np.ndarray) -> Any:
+    """``np.median(a, axis=0)`` (NaN where a column holds NaN) without its lazy import of
+    ``numpy.ma``, which costs tens of milliseconds on the first read of a process."""
+    n = a.shape[0]
+    s = np.sort(a, axis=0)
+    mid = s[n // 2] if n % 2 else (s[n // 2 - 1] + s[n // 2]) / 2
+    nan = np.isnan(a).any(axis=0)
+    return np.where(nan, np.nan, mid) if np.any(nan) else mid
 
 
 def analog_calibration(index: ParameterIndex, layout: FrameLayout, sink: Diagnostics,
@@ -85,14 +97,14 @@ def analog_calibration(index: ParameterIndex, layout: FrameLayout, sink: Diagnos
     channel_unsigned = np.zeros(A, dtype=bool)
     neg = is_int & (signed < 0)
     if format_unsigned:
-        for c in np.nonzero(neg)[0]:
+        for c in np.nonzero(neg)[0].tolist():
             engine.record(f"ANALOG:OFFSET[{c}]", int(unsigned_vals[c]), int(signed[c]),
                           int(unsigned_vals[c]), "analog: ANALOG:FORMAT is UNSIGNED")
         offset[neg] = unsigned_vals[neg]
     elif A and sample is not None and sample.size and not _format_says_signed(index):
         raw = decode_raw_analogs(layout, sample).astype(np.float64)
-        med = np.median(raw, axis=0) if raw.size else np.zeros(A)
-        for c in np.nonzero(neg)[0]:
+        med = _median(raw) if raw.size else np.zeros(A)
+        for c in np.nonzero(neg)[0].tolist():
             near_unsigned = abs(med[c] - unsigned_vals[c]) < abs(med[c] - signed[c])
             if near_unsigned:
                 rule = "analog: negative offset, channel data near offset + 65536, FORMAT absent"
@@ -123,9 +135,9 @@ def analog_calibration(index: ParameterIndex, layout: FrameLayout, sink: Diagnos
                 # values to -48401 in its float twin) also jumps, but sits near 0 and must
                 # stay signed.
                 wraps = col.size > 1 and (col.max() > 16384) and (col.min() < -16384) and \
-                    np.any(np.abs(np.diff(col)) > 32768) and np.median(np.abs(col)) > 16384
+                    np.any(np.abs(np.diff(col)) > 32768) and _median(np.abs(col)) > 16384
                 low_vs_offset = col.size and col.min() <= -16384 and unsigned_vals[c] > 16384 \
-                    and np.median(col) <= -16384
+                    and _median(col) <= -16384
                 if wraps or low_vs_offset:
                     rule = ("analog: integer samples wrap between +32767 and -32768"
                             if wraps else "analog: samples <= -16384 with offset > 16384")

@@ -23,7 +23,9 @@ misspellings, orphans, more than 7 dimensions), repair writes the reader's decis
 
 What the format cannot say is reported, not hidden: a valid point whose residual the
 reader could not decode (``W4_NONSTANDARD``) is written with residual 0; a file without a
-usable point rate is written with the rate the report names.
+usable point rate is written with the rate the report names (``RATE_INVALID``). An analog
+rate the reader derived as point rate x S (float64) is written as the float32
+``ANALOG:RATE``, so it can differ in the last float32 bit.
 """
 
 from __future__ import annotations
@@ -154,7 +156,7 @@ def _split(name: str, dims: tuple[int, ...], raw: bytes, size: int
 
 def _managed(group: str, name: str) -> bool:
     g, n = group.upper(), name.upper()
-    if (g, n) in _MANAGED or (g, n) == ("ANALOG", "FORMAT"):
+    if (g, n) in _MANAGED or (g, n) in (("ANALOG", "FORMAT"), ("ANALOG", "RATE")):
         return True
     pat = _CONTINUED.get(g)
     return bool(pat and pat.fullmatch(n))
@@ -246,7 +248,7 @@ class _AnalogPlan:
     unsigned: bool
 
 
-def _analog_plan(f: Any, fixes: list[Fix]) -> _AnalogPlan:
+def _analog_plan(f: Any, fixes: list[Fix], out_proc: str) -> _AnalogPlan:
     lay = f.layout
     A = lay.analog_channel_count
     if not A:
@@ -260,6 +262,13 @@ def _analog_plan(f: Any, fixes: list[Fix]) -> _AnalogPlan:
                  np.all(np.isfinite(np.float32(fac))) and np.all(np.float32(fac) != 0))
     if lay.storage == "int" and cal.unsigned is not None:
         exact = False
+    tiny = np.finfo(np.float32).tiny
+    f32 = np.abs(np.float32(fac))
+    if out_proc == "dec" and np.any((f32 > 0) & (f32 < tiny)):
+        c = int(np.argmax((f32 > 0) & (f32 < tiny)))
+        raise UnrepresentableError(
+            f"analog channel {c}: SCALE x GEN_SCALE = {fac[c]:g} is below what VAX F holds",
+            code="UNREPRESENTABLE", where="ANALOG:SCALE")
     if exact:
         return _AnalogPlan(lay.storage, True, fac.astype(np.float32), off.astype(np.int64),
                            unsigned)
@@ -270,20 +279,34 @@ def _analog_plan(f: Any, fixes: list[Fix]) -> _AnalogPlan:
     return _AnalogPlan("float", False, None, None, False)
 
 
+def _usable(rate: float) -> bool:
+    """A rate the reader accepts without a diagnostic (finite, > 0, < 1e7)."""
+    return math.isfinite(rate) and 0 < rate < 1e7
+
+
 def _rates(f: Any, fixes: list[Fix]) -> tuple[float, float | None]:
+    P, A, S = f.point_count, f.analog_channel_count, f.analog_samples_per_frame
     rate = f.point_rate
-    if rate == 0 and not f.point_count and not f.analog_channel_count:
-        pass                                   # nothing a rate applies to: written as 0
-    elif not (math.isfinite(rate) and rate > 0):
-        hr = f.header.frame_rate
-        rate = hr if math.isfinite(hr) and hr > 0 else 1.0
+    if rate == 0 and not P and not A:
+        return 0.0, None                       # nothing a rate applies to: written as 0
+    if not _usable(rate):
+        if A and S and _usable(f.analog_rate) and _usable(f.analog_rate / S):
+            rate = f.analog_rate / S
+            how = "the analog rate / samples per frame"
+        else:
+            rate, how = 1.0, "a placeholder: the file states none"
         fixes.append(Fix("RATE_INVALID", "POINT:RATE", f"no usable point rate; written as "
-                         f"{rate:g} Hz"))
-    arate = f.analog_rate if f.analog_channel_count else None
-    if arate is not None and not (math.isfinite(arate) and arate > 0):
-        arate = rate * f.analog_samples_per_frame
-        fixes.append(Fix("RATE_INVALID", "ANALOG:RATE", f"no usable analog rate; written as "
-                         f"{arate:g} Hz (point rate x samples per frame)"))
+                         f"{rate:g} Hz ({how})"))
+    arate = f.analog_rate                      # also 0 without channels (allowed there)
+    if A and not _usable(arate):
+        if _usable(rate * S):
+            arate = rate * S
+            fixes.append(Fix("RATE_INVALID", "ANALOG:RATE", f"no usable analog rate; "
+                             f"written as {arate:g} Hz (point rate x samples per frame)"))
+        else:
+            fixes.append(Fix("RATE_INVALID", "ANALOG:RATE", f"the analog rate {arate:g} Hz "
+                             "is beyond what a reader accepts and cannot be derived; written "
+                             "as it is"))
     return rate, arate
 
 
@@ -318,7 +341,7 @@ def _fixes_from_diagnostics(f: Any, fixes: list[Fix]) -> list[Fix]:
         if tag not in seen:
             seen.add(tag)
             out.append(Fix(d.code, d.where, d.message))
-    return out + [x for x in fixes if (x.code, x.where) not in seen]
+    return out + fixes                             # repair's own: what it wrote instead
 
 
 def repair(src: Any, dst: Any, *, processor: str | None = None) -> RepairReport:
@@ -341,7 +364,7 @@ def repair(src: Any, dst: Any, *, processor: str | None = None) -> RepairReport:
         out_proc = processor or f.processor
         fixes: list[Fix] = []
         groups = _carry_groups(f, FORMATS[out_proc], fixes)
-        plan = _analog_plan(f, fixes)
+        plan = _analog_plan(f, fixes, out_proc)
         rate, arate = _rates(f, fixes)
         kwargs = _writer_kwargs(f, plan, groups, out_proc)
         try:

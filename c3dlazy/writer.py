@@ -266,11 +266,11 @@ def _make_params(name: str, spec: Any, gid: int) -> list[_Rec]:
             return [rec(-1, dims, b.ljust(math.prod(dims), b" "))]
         if isinstance(value, np.ndarray):
             arr = value
-            flat = [s for s in arr.ravel(order="F").tolist()]
+            strings = list(arr.ravel(order="F").tolist())
             if dims is None:
-                w = max((len(_text(s)) for s in flat), default=0)
-                dims = (w,) + arr.shape
-            _, d, data = _char_param(name, flat, width=dims[0] if dims else 1, dims=dims)
+                w = max((len(_text(s)) for s in strings), default=0)
+                dims = (w, *arr.shape)
+            _, d, data = _char_param(name, strings, width=dims[0] if dims else 1, dims=dims)
             return [rec(-1, d, data)]
         items = list(value)
         if dims is not None:
@@ -293,12 +293,12 @@ def _make_params(name: str, spec: Any, gid: int) -> list[_Rec]:
             tcode = 1
         else:
             tcode = 2
+    parts: list[tuple[str, np.ndarray, tuple[int, ...]]]
     if dims is not None:
-        flat = arr.reshape(-1, order="F")
-        if flat.size != math.prod(dims):
-            raise ValueError(f"{name}: {flat.size} values for dims {dims}")
-        shape_dims = tuple(dims)
-        parts = [(name, flat, shape_dims)]
+        values = arr.reshape(-1, order="F")
+        if values.size != math.prod(dims):
+            raise ValueError(f"{name}: {values.size} values for dims {dims}")
+        parts = [(name, values, tuple(dims))]
     elif arr.ndim == 0:
         parts = [(name, arr.reshape(1), ())]
     elif arr.ndim == 1 and arr.size > 255:
@@ -306,22 +306,21 @@ def _make_params(name: str, spec: Any, gid: int) -> list[_Rec]:
     else:
         parts = [(name, arr.reshape(-1, order="F"), arr.shape)]
     out = []
-    for nm, flat, d in parts:
+    for nm, values, d in parts:
         if tcode == 4:
-            v = np.asarray(flat, dtype=np.float64)
-            v32 = v.astype(np.float32)
+            v32 = np.asarray(values, dtype=np.float64).astype(np.float32)
             out.append(rec(4, d, v32, nm.encode("ascii")))
         elif tcode == 2:
-            v = np.asarray(flat)
-            if v.dtype.kind == "f":
-                if not np.all(np.isfinite(v)) or not np.all(v == np.round(v)):
-                    raise ValueError(f"{nm}: non-integral value for an int parameter")
+            v = np.asarray(values)
+            if v.dtype.kind == "f" and (not np.all(np.isfinite(v))
+                                        or not np.all(v == np.round(v))):
+                raise ValueError(f"{nm}: non-integral value for an int parameter")
             v = v.astype(np.int64)
             if v.size and (v.min() < -32768 or v.max() > 65535):
                 raise ValueError(f"{nm}: value out of the 16-bit range")
             out.append(rec(2, d, v, nm.encode("ascii")))
         elif tcode == 1:
-            v = np.asarray(flat).astype(np.int64)
+            v = np.asarray(values).astype(np.int64)
             if v.size and (v.min() < -128 or v.max() > 255):
                 raise ValueError(f"{nm}: value out of the byte range")
             out.append(rec(1, d, (v & 0xFF).astype(np.uint8).tobytes(), nm.encode("ascii")))
@@ -413,6 +412,13 @@ class Writer:
     >>> with Writer("out.c3d", n_points=2, point_rate=100.0) as w:   # doctest: +SKIP
     ...     for chunk in chunks:              # (n, 2, 3) arrays
     ...         w.write_frames(chunk)
+
+    Analog values are physical (module doc). ``analog_scale``/``analog_offset``
+    (scalar or per channel) and ``gen_scale`` set the calibration written; integer
+    storage with analog channels needs ``analog_scale`` (the range is unknown while
+    streaming) unless ``raw_analogs=True`` (values are the stored codes).
+    ``default_metadata=False`` leaves out the POINT/ANALOG ``UNITS`` and
+    ``DESCRIPTIONS`` defaults. ``ValueError``/``TypeError`` signal bad arguments.
     """
 
     def __init__(self, target: Any, *, n_points: int, n_analog: int = 0,
@@ -444,7 +450,7 @@ class Writer:
             S = int(analog_samples_per_frame)
         elif analog_rate is not None and self.A:
             r = float(analog_rate) / self.point_rate
-            S = int(round(r))
+            S = round(r)
             if S < 1 or abs(r - S) > 1e-6 * max(1.0, r):
                 raise ValueError(f"analog_rate / point_rate = {r:g} is not an integer; give "
                                  "analog_samples_per_frame")
@@ -645,7 +651,7 @@ class Writer:
             if pts.ndim != 3 or pts.shape[1:] != (P, 3):
                 raise ValueError(f"points must have shape (n, {P}, 3), not {pts.shape}")
             n = pts.shape[0]
-        invalid = ~np.isfinite(pts).all(axis=2)
+        invalid = np.asarray(~np.isfinite(pts).all(axis=2))
         ascale = abs(self.scale)
         if residuals is None:
             res = np.zeros((n, P), np.int64)
@@ -804,7 +810,7 @@ def write(target: Any, points: Any = None, *, residuals: Any = None, camera_mask
         if pts.ndim != 3 or pts.shape[2] != 3:
             raise ValueError(f"points must have shape (frames, points, 3), not {pts.shape}")
         F, P = pts.shape[0], pts.shape[1]
-        if A and S is None:
+        if an is not None and A and S is None:
             if F == 0:
                 S = None
             elif an.shape[0] % F:
@@ -817,7 +823,7 @@ def write(target: Any, points: Any = None, *, residuals: Any = None, camera_mask
             raise ValueError("give points and/or analogs")
         if S is None:
             r = (analog_rate or point_rate) / point_rate
-            S = int(round(r))
+            S = round(r)
         F = an.shape[0] // S if S else 0
     if storage == "int" and scale is None:
         m = float(np.nanmax(np.abs(np.where(np.isfinite(pts), pts, np.nan)))) \
@@ -1021,6 +1027,7 @@ def _copy_header(f: Any, sfmt: NumberFormat, dfmt: NumberFormat, data_start: int
     """Block 1 with its stated values, the data pointer, and the counts the reader decided."""
     h, lay = f.header, f.layout
     P, AS, S = lay.point_count, lay.analog_per_frame, lay.analog_samples_per_frame
+    first, last = _frame_statement(f) or (h.first_frame, h.last_frame)
     if not AS:
         AS, S = h.analog_per_frame if lay.analog_channel_count else 0, \
             h.analog_samples_per_frame
@@ -1031,14 +1038,14 @@ def _copy_header(f: Any, sfmt: NumberFormat, dfmt: NumberFormat, data_start: int
         if sfmt.name == dfmt.name:
             hb = bytearray(f.raw_header)
             hb[0] = 2
-            hb[2:6] = _u16_bytes(dfmt, [P, AS])
+            hb[2:10] = _u16_bytes(dfmt, [P, AS, first, last])
             hb[16:20] = _u16_bytes(dfmt, [data_start, S])
             if scale != h.scale or (scale == scale) != (h.scale == h.scale):
                 hb[12:16] = dfmt.encode_reals(np.array([scale], np.float32))
             return bytes(hb)
         events = [(e.label.encode("latin-1", "replace")[:4].ljust(4, b" "), e.time, e.display)
                   for e in h.events]
-        return _header(dfmt, P=P, AS=AS, first=h.first_frame, last=h.last_frame,
+        return _header(dfmt, P=P, AS=AS, first=first, last=last,
                        max_gap=h.max_gap, scale=scale, data_start=data_start, S=S,
                        rate=h.frame_rate, events=events, label_range_key=h.label_range_key,
                        label_range_block=h.label_range_block, event_key=h.event_label_key)
@@ -1087,6 +1094,43 @@ def _copy_frames(f: Any, fh: BinaryIO, sfmt: NumberFormat, dfmt: NumberFormat) -
     return written
 
 
+def _counted_from_size(f: Any) -> bool:
+    """Did the reader take the frame count from the file size (not from a stated count)?"""
+    source = str(f.interpretation.get("frame_count_source", ""))
+    return source.startswith(("file size", "end of stream"))
+
+
+def _frame_statement(f: Any) -> tuple[int, int] | None:
+    """Header words 4-5 (first, last) that state a frame count the reader took from the
+    file size (none stated, or all stated ones beyond the file): the copy holds exactly
+    those frames, so the size would no longer decide the same way (a stated count could
+    fit, trailing zero frames could pass for block padding). None when not needed or when
+    16 bits cannot hold it."""
+    F = f.layout.frame_count
+    first = f.header.first_frame
+    if not F or not _counted_from_size(f) or first + F - 1 > 65535:
+        return None
+    return first, first + F - 1
+
+
+def _check_padding_block(f: Any) -> None:
+    """Without a header statement, the zero block after the data must not let a stated
+    count fit that the source's size did not."""
+    lay = f.layout
+    if not lay.frame_count or not _counted_from_size(f) or _frame_statement(f) is not None \
+            or not lay.frame_bytes:
+        return
+    room = lay.frame_count + BLOCK // lay.frame_bytes
+    stated = f.interpretation.get("frame_count_candidates") or {}
+    hit = [k for k, v in stated.items() if lay.frame_count < v <= room]
+    if hit:
+        raise UnrepresentableError(
+            f"the frame count {lay.frame_count} comes from the file size; header words 4-5 "
+            f"cannot state it (first frame {f.header.first_frame}) and {hit[0]} "
+            f"({stated[hit[0]]}) would fit the copy", code="UNREPRESENTABLE",
+            where="frame count")
+
+
 def copy(src: Any, dst: Any, *, processor: str | None = None, pad: bool = False) -> None:
     """Losslessly re-encode ``src`` (opened leniently) into ``dst``.
 
@@ -1096,10 +1140,14 @@ def copy(src: Any, dst: Any, *, processor: str | None = None, pad: bool = False)
     and locked flag; ``POINT:DATA_START`` is updated. The header keeps its stated
     values (frames, rate, events...) except the parameter and data pointers and the
     counts the reader decided (points, analog values per frame, samples per frame,
-    the storage sign of the scale). A copy without frames has no size to settle a
-    conflict the source's size settled: there ``POINT:USED``, ``ANALOG:USED`` and
-    ``POINT:SCALE`` are rewritten to the reader's decisions. The data are the
-    ``f.frame_count`` frames the reader resolves. With the same processor (default)
+    the storage sign of the scale, a frame range counted from the size). A copy without
+    frames has no size to settle a conflict the source's size settled: there
+    ``POINT:USED``, ``ANALOG:USED`` and ``POINT:SCALE`` are rewritten to the reader's
+    decisions. The data are the
+    ``f.frame_count`` frames the reader resolves; when it counted them from the file
+    size, header words 4-5 state that count (else, where 16 bits cannot, one zero block
+    follows block-aligned data so trailing all-zero frames are not taken for padding).
+    With the same processor (default)
     all value bytes are copied verbatim; with another ``processor`` integers are
     byte-swapped and reals re-encoded (a DEC reserved operand becomes NaN).
 
@@ -1118,6 +1166,7 @@ def copy(src: Any, dst: Any, *, processor: str | None = None, pad: bool = False)
         dfmt = FORMATS[processor or f.processor]
         recs = _copy_records(f, sfmt, dfmt)
         _state_decisions(f, recs, dfmt)
+        _check_padding_block(f)
         section, data_start = _copy_section(f, recs, dfmt)
         header = _copy_header(f, sfmt, dfmt, data_start)
         fh, owns = _open_target(dst)
@@ -1128,6 +1177,13 @@ def copy(src: Any, dst: Any, *, processor: str | None = None, pad: bool = False)
             end = (data_start - 1) * BLOCK + written
             if pad and end % BLOCK:
                 fh.write(b"\0" * (BLOCK - end % BLOCK))
+                end += BLOCK - end % BLOCK
+            if written and end % BLOCK == 0 and _counted_from_size(f) and \
+                    _frame_statement(f) is None:
+                # a count the reader takes from the size drops all-zero frames inside a
+                # block-aligned final block (padding, C3D-FORMAT.md 6.3): one zero block
+                # after the data makes that block padding, and the frames stay frames
+                fh.write(b"\0" * BLOCK)
             fh.flush()
         finally:
             if owns:

@@ -243,3 +243,43 @@ def test_fourth_word_classes(tmp_path, only_negative):
         assert np.isnan(res[:, i]).all() == (kind != "valid"), (w4, kind)
         if kind == "valid":
             assert (res[:, i] == (int(w4) & 0xFF)).all()
+
+
+def test_calibration_median_is_numpys():
+    from c3dlazy.calibration import _median
+    rng = np.random.default_rng(3)
+    for shape in [(1, 3), (2, 3), (7, 4), (256, 16), (5,), (6,)]:
+        a = rng.integers(-40000, 40000, shape).astype(np.float64)
+        np.testing.assert_array_equal(_median(a), np.median(a, axis=0))
+        a[min(2, shape[0] - 1)] = np.nan
+        np.testing.assert_array_equal(_median(a), np.median(a, axis=0))
+
+
+def _rss_file_kib() -> int | None:
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("RssFile:"):
+                    return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+@pytest.mark.skipif(_rss_file_kib() is None, reason="needs /proc/self/status RssFile (Linux)")
+def test_streaming_a_mapped_file_keeps_its_pages_released(tmp_path):
+    path = tmp_path / "long.c3d"
+    frames, points = 10_000, 160                 # 25.6 MB of frames
+    rng = np.random.default_rng(4)
+    with c3dlazy.Writer(path, n_points=points, point_rate=100.0) as w:
+        for _ in range(frames // 1000):
+            w.write_frames(rng.uniform(-1, 1, (1000, points, 3)).astype(np.float32))
+    with c3dlazy.open(path) as f:
+        f.calibration  # noqa: B018
+        before = _rss_file_kib()
+        peak = 0
+        for i, _chunk in enumerate(f.iter_chunks(frames=8)):    # 20 KB chunks: many faults
+            if i % 50 == 0:
+                peak = max(peak, _rss_file_kib() - before)
+    # without the look-back every chunk left its fault-around pages mapped: ~the whole file
+    assert peak < 8 * 1024, f"mapped file pages grew by {peak} KiB while streaming"
