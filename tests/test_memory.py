@@ -341,3 +341,38 @@ def test_stream_times_of_a_claimed_count_are_bounded() -> None:
     finally:
         tracemalloc.stop()
     assert peak < 64 * MB, peak / MB
+
+
+_OPS = ("header_word", "record_field", "param_byte", "processor", "bitflip", "data",
+        "truncate", "insert", "duplicate_record")
+
+
+def test_mutants_keep_the_allocation_bound_on_every_source() -> None:
+    """Promise 3 as a property: mutation chains of generated files, every source (bytes,
+    mmap, pread, stream, push) in both modes, with the 255-block and a 6-block parameter
+    window (a stream of unknown size): peak traced allocation <= 64 MiB + 4 x input."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    from fuzz import mutate, seeds
+    bases = seeds.generated()
+    small = c3dlazy.Limits(max_parameter_blocks=6)
+
+    @settings(max_examples=25, deadline=None, derandomize=True,
+              suppress_health_check=list(HealthCheck))
+    @given(st.sampled_from(sorted(bases)), st.lists(st.sampled_from(_OPS), min_size=1,
+                                                    max_size=3),
+           st.integers(0, 2 ** 32 - 1), st.booleans())
+    def prop(base: str, ops: list[str], seed: int, small_window: bool) -> None:
+        import random
+        rng = random.Random(seed)
+        data = bases[base]
+        for op in ops:
+            data, _ = mutate.mutate(data, rng, op=op)
+        outcomes = promise.check(data, sources=promise.SOURCES, memory=True,
+                                 limits=small if small_window else None)
+        for o in outcomes:
+            assert o.peak_bytes <= promise.MEM_BUDGET + 4 * len(data)
+
+    warnings.simplefilter("ignore")
+    prop()
