@@ -5,9 +5,9 @@ The input (built here from C3D-FORMAT.md 2-3 with ``fuzz/rawc3d.py``, not with c
 ~295 KB whose ``ANALOG:USED`` claims 65535 channels, 17 samples per frame
 (``ANALOG:RATE`` = 17 x ``POINT:RATE``), 574 frames declared; one frame (float
 storage) would be 65535 x 17 x 4 bytes = 4.5 MB, so not one frame is present. Each
-backend runs in a fresh subprocess that opens the input in lenient mode and runs ``iter_chunks(frames=512)`` to
-the end, and reports the tracemalloc peak (Python and numpy allocations) and the peak
-RSS (``ru_maxrss``) above the interpreter's RSS before the read:
+backend runs in a fresh subprocess that opens the input in lenient mode and runs
+``iter_chunks(frames=512)`` to the end, and reports the tracemalloc peak (Python and
+numpy allocations) and the peak RSS (``ru_maxrss``) above the interpreter's RSS before the read:
 
 ``bytes`` ``mmap`` ``pread`` ``fileobj`` (seekable ``BytesIO``) ``pipe`` (a real
 ``os.pipe`` fed by a thread: the non-seekable stream backend) ``push`` (``PushReader``

@@ -18,6 +18,7 @@ is one ``fstat`` per access: cheap next to the slice it guards).
 
 from __future__ import annotations
 
+import contextlib
 import io
 import mmap
 import os
@@ -37,7 +38,7 @@ __all__ = [
     "make_source",
 ]
 
-SourceLike = Union[str, os.PathLike, bytes, bytearray, memoryview, BinaryIO]
+SourceLike = Union[str, os.PathLike, bytes, bytearray, memoryview, BinaryIO]  # noqa: UP007 - a runtime alias; `|` of these classes fails on os.PathLike
 
 
 class ByteSource(Protocol):
@@ -157,24 +158,18 @@ class MmapSource:
         start = (max(0, offset - RELEASE_LOOKBACK_BYTES) // page) * page
         end = min(self._size, offset + n)
         if end > start:
-            try:
+            with contextlib.suppress(OSError, ValueError):
                 self._mm.madvise(getattr(mmap, "MADV_DONTNEED", 4), start, end - start)
-            except (OSError, ValueError):
-                pass
 
     def close(self) -> None:
         if self._fd < 0:
             return
-        try:
+        with contextlib.suppress(BufferError):
             self._mv.release()
-        except BufferError:
-            pass
         if self._mm is not None:
-            try:
+            # a caller may still hold a zero-copy view; the mapping is freed when it goes
+            with contextlib.suppress(BufferError):
                 self._mm.close()
-            except BufferError:
-                # A caller still holds a zero-copy view; the mapping is freed when it goes.
-                pass
             self._mm = None
         os.close(self._fd)
         self._fd = -1
@@ -496,7 +491,8 @@ def make_source(source: SourceLike, backend: str | None = None, *,
         except FileNotFoundError:
             raise
         except (OSError, ValueError) as exc:
-            raise C3DError(f"cannot open {os.fspath(source)!r}: {exc}", code="OPEN_FAILED") from None
+            raise C3DError(f"cannot open {os.fspath(source)!r}: {exc}",
+                           code="OPEN_FAILED") from None
     if isinstance(source, (bytes, bytearray, memoryview)):
         return BufferSource(source), True
     if hasattr(source, "read"):

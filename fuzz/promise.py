@@ -29,6 +29,7 @@ this does not hold; otherwise it returns one :class:`Outcome` per
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import io
@@ -436,10 +437,10 @@ def _frames_reported(f, p: _Pass) -> None:
     """A frame count below the declared one is a recovery: it must be reported."""
     lay = f.layout
     declared = lay.declared_frame_count
-    if declared is not None and lay.frame_count < declared:
-        if not any(d.severity in (Severity.WARN, Severity.ERROR) for d in f.diagnostics):
-            raise p.broken("frame count", f"{lay.frame_count} frames exposed, {declared} "
-                                          "declared, without a WARN/ERROR diagnostic")
+    if declared is not None and lay.frame_count < declared and \
+            not any(d.severity in (Severity.WARN, Severity.ERROR) for d in f.diagnostics):
+        raise p.broken("frame count", f"{lay.frame_count} frames exposed, {declared} "
+                                      "declared, without a WARN/ERROR diagnostic")
 
 
 _ARRAYS = ("points", "residuals", "camera_masks", "analogs", "raw_analogs")
@@ -796,24 +797,22 @@ def check(data: bytes, *, sources: Iterable[str] = ("bytes",), modes: Iterable[s
             _reported(by_mode, source)
     finally:
         if tmp is not None:
-            try:
+            with contextlib.suppress(OSError):
                 os.unlink(tmp)
-            except OSError:
-                pass
     return outcomes
 
 
 def _reported(by_mode: dict[str, Outcome], source: str) -> None:
     """Promise 4: what strict refuses and lenient recovers must leave a WARN/ERROR diagnostic."""
-    s, l = by_mode.get("strict"), by_mode.get("lenient")
-    if s is None or l is None or not l.opened:
+    s, lax = by_mode.get("strict"), by_mode.get("lenient")
+    if s is None or lax is None or not lax.opened:
         return
     refused = s.open_error if not s.opened else None
     if refused is None or refused.startswith(_BOTH_MODES):
         return
-    if not any(sev in (Severity.ERROR.value, Severity.WARN.value) for sev, _ in l.diagnostics):
+    if not any(sev in (Severity.ERROR.value, Severity.WARN.value) for sev, _ in lax.diagnostics):
         raise PromiseBroken(f"strict mode refuses the file ({refused}) but lenient mode opened "
-                            f"it without a WARN or ERROR diagnostic: {l.diagnostics[:10]}",
+                            f"it without a WARN or ERROR diagnostic: {lax.diagnostics[:10]}",
                             source=source, mode="lenient", step="diagnostics")
 
 

@@ -210,7 +210,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description="c3dlazy fuzz campaign runner")
     mode = ap.add_mutually_exclusive_group(required=True)
     mode.add_argument("--smoke", action="store_true", help="CI: replay + a few seconds per target")
-    mode.add_argument("--minutes", type=float, help="long campaign, total minutes (split over targets)")
+    mode.add_argument("--minutes", type=float,
+                      help="long campaign, total minutes (split over targets)")
     ap.add_argument("--seconds", type=int, default=8, help="smoke: seconds per target")
     ap.add_argument("--targets", default=",".join(TARGETS))
     ap.add_argument("--rss-limit-mb", type=int, default=2048)
@@ -245,7 +246,8 @@ def main(argv: list[str] | None = None) -> int:
         results.append(res)
         print(_fmt(res), flush=True)
         failed |= bool(res["findings"])
-    out = WORK / f"campaign-{'smoke' if args.smoke else 'long'}-{time.strftime('%Y%m%d-%H%M%S')}.json"
+    kind = "smoke" if args.smoke else "long"
+    out = WORK / f"campaign-{kind}-{time.strftime('%Y%m%d-%H%M%S')}.json"
     out.write_text(json.dumps(results, indent=2))
     print(f"summary written to {out}")
     if failed:

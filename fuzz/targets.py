@@ -1,4 +1,6 @@
-"""atheris harnesses, one per entry point: ``python -m fuzz.targets NAME [libFuzzer args] [CORPUS...]``.
+"""atheris harnesses, one per entry point.
+
+``python -m fuzz.targets NAME [libFuzzer args] [CORPUS...]``
 
 ``full``    ``c3dlazy.open(bytes)`` and a mapped file, strict and lenient, then the
             full read of :func:`fuzz.promise.check` (header, parameters, labels,

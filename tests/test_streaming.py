@@ -153,10 +153,10 @@ def test_truncated_stream(rel: str) -> None:
         # and parameters were buffered, else while streaming) -- never silently short data
         pipe = _Pipe(data[:cut])
         try:
-            with pytest.raises(c3dlazy.TruncatedError):
-                with c3dlazy.open(pipe.reader, mode="strict") as f:
-                    for _ in f.iter_chunks(frames=64):
-                        pass
+            with pytest.raises(c3dlazy.TruncatedError), \
+                    c3dlazy.open(pipe.reader, mode="strict") as f:
+                for _ in f.iter_chunks(frames=64):
+                    pass
         finally:
             pipe.close()
         # lenient: exactly the whole frames present, then a TRUNCATED record
