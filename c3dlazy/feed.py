@@ -60,9 +60,18 @@ class FrameFeed:
         self._beyond = 0            # bytes after the last declared frame (ignored) ...
         self._beyond_nonzero = 0    # ... and the non-zero ones among its block padding
         self._finished = False
+        # the input's size is known but its final block was not there at the parse: a
+        # count taken from that size may still lose its padding frames, and the bytes
+        # after the last frame are reported here, as the layout would for a file
+        # (the layout's flags are taken over here: the interpretation then reads as a file's)
+        self._settle_padding = bool(file._interp.pop("padding_deferred", False))
+        self._trailing_where = ("end of file" if file._interp.pop("trailing_deferred", False)
+                                else "end of stream")
         n = min(self._F or 0, 256, max(1, SAMPLE_BYTES // max(1, self._fb)))
         self._sample = n if lay.analog_per_frame and self._fb else 0
-        if not self._sample:
+        # no frame to decode (a count of 0): no calibration, as iter_chunks over a file
+        # computes none (its diagnostics would be the only difference)
+        if not self._sample and not (lay.analog_per_frame and self._F == 0):
             self._calibrate(0)
 
     @property
@@ -106,7 +115,7 @@ class FrameFeed:
         whole = have // self._fb
         if self._F is not None:
             whole = min(whole, self._F - self._lo)
-            if self._lo + whole == self._F:
+            if self._lo + whole == self._F and not self._settle_padding:
                 return whole       # every declared frame is here: no truncation, no padding
         return min(whole, max(0, have - BLOCK) // self._fb)
 
@@ -212,7 +221,8 @@ class FrameFeed:
         if self._F is not None:
             whole = min(whole, self._F - self._lo)
         total = self._lo + whole
-        if self._F is None or total < self._F:
+        expected = self._F
+        if self._F is None or total < self._F or self._settle_padding:
             pad = padding_frames(self._pend, self._d + self._lo * self._fb, total, self._fb,
                                   self._d) if have else 0
             if pad:
@@ -225,19 +235,22 @@ class FrameFeed:
                 whole -= pad
                 total -= pad
                 self._file._interp["padding_frames"] = pad
-        if self._F is not None and total < self._F:
+                if self._settle_padding and expected is not None:
+                    expected -= pad       # a count from the size: padding is not a frame
+        if expected is not None and total < expected:
             self._sink.report("TRUNCATED", "data section",
                               f"the stream ended after {total} of {self._F} declared frames",
                               raw=self._F, chosen=total, severity=Severity.ERROR,
                               error=TruncatedError, offset=self._d + total * self._fb)
-        self._calibrate(min(self._sample, total))
+        if total:
+            self._calibrate(min(self._sample, total))
         out = []
         while whole > 0:
             n = min(self._k, whole)
             out.append(self._emit(n))
             whole -= n
         last_end = self._d + total * self._fb
-        if self._file.layout.file_size is not None:
+        if self._file.layout.file_size is not None and self._trailing_where == "end of stream":
             pass        # the input ended within the parameter window: the layout reported it
         elif self._F is not None and total == self._F:
             self._trailing(last_end, self._beyond, self._beyond_nonzero)
@@ -250,7 +263,9 @@ class FrameFeed:
         if self._open_ended:
             self._end_of_stream()
         elif total < self._F:         # (lenient) the frames present, as for a file
-            self._file._count_from_stream(total, "end of stream (truncated)")
+            self._file._count_from_stream(
+                total, "file size (block padding)" if total == expected
+                else "end of stream (truncated)")
         self._pend = bytearray()
         return out
 
@@ -259,12 +274,12 @@ class FrameFeed:
         (C3D-FORMAT.md 5.6); reported are the bytes beyond it and non-zero padding."""
         pad = min(n, -(-last_end // BLOCK) * BLOCK - last_end)
         if pad_nonzero:
-            self._sink.report("TRAILING_BYTES", "end of stream",
+            self._sink.report("TRAILING_BYTES", self._trailing_where,
                               f"the {pad} padding bytes after the last frame hold {pad_nonzero} "
                               "non-zero bytes", raw=pad, chosen="ignored",
                               severity=Severity.INFO, offset=last_end)
         if n > pad:
-            self._sink.report("TRAILING_BYTES", "end of stream",
+            self._sink.report("TRAILING_BYTES", self._trailing_where,
                               f"{n - pad} bytes after the last frame and its block padding",
                               raw=n - pad, chosen="ignored", severity=Severity.INFO,
                               offset=last_end + pad)

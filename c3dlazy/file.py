@@ -819,7 +819,11 @@ def parse(src, owns: bool, mode: str, limits: Limits, unsigned: bool | None,
         header, fmt, psh = read_header(src, sink)
         index = _read_parameters(src, header, psh, fmt, sink, limits)
         size = src.size
+        # a pushed input of known size whose final block has not arrived: the checks that
+        # need the final block's bytes (block padding, trailing bytes) run at its end
+        deferred = bool(getattr(src, "tail_pending", False))
         layout, interp = resolve_layout(header, index, fmt, size, sink, limits, engine,
-                                        peek=_peek(src, size))
+                                        peek=None if deferred else _peek(src, size),
+                                        tail_deferred=deferred)
         return C3DFile(src, owns, header, fmt, index, layout, interp, sink, engine, limits,
                        name, invalid_points=invalid_points)

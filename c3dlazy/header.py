@@ -169,7 +169,12 @@ def read_header(source, sink: Diagnostics
                     raw=pb, chosen="no parameters", severity=Severity.ERROR,
                     error=InvalidHeaderError, offset=0)
 
-    fmt = _resolve_processor(block1, psh, size, sink)
+    # a stream's size is a fact only when the caller stated it (PushReader(size=...)); when
+    # it was seen by accident of buffering (a short input already ended), the pull and push
+    # readers of the same bytes would guess from different facts
+    guess_size = size if getattr(source, "kind", "") != "stream" else \
+        getattr(source, "size_hint", None)
+    fmt = _resolve_processor(block1, psh, guess_size, sink)
     u16 = fmt.u16
     n_events_raw = u16(block1, 300)
     n_events = min(n_events_raw, MAX_HEADER_EVENTS)

@@ -216,6 +216,9 @@ class _Ctx:
     limits: Limits
     interp: dict[str, Any] = field(default_factory=dict)
     peek: Peek | None = None
+    #: a pushed input of known size whose final block has not arrived: the padding and
+    #: trailing-byte rules are left to the end of the input (:class:`c3dlazy.feed.FrameFeed`)
+    tail_deferred: bool = False
 
 
 def _fits(size: int | None, d_block: int, fb: int, frames: int | None) -> tuple[bool, int]:
@@ -596,6 +599,10 @@ def padding_frames(tail: bytes | bytearray | memoryview, tail_start: int, frames
 def _without_padding(c: _Ctx, frames: int, start: int, fb: int, rule: str) -> int:
     """``frames`` (a count taken from the size) minus the block-padding frames, reported."""
     size = c.size
+    if c.tail_deferred and frames and fb and size is not None and size % BLOCK == 0:
+        c.interp["padding_deferred"] = True     # settled when the final block arrives,
+        c.interp["trailing_deferred"] = True    # and the bytes after the last frame with it
+        return frames
     if c.peek is None or size is None or not frames or not fb or size % BLOCK:
         return frames
     lo = max(start, size - BLOCK)
@@ -620,6 +627,9 @@ def _report_trailing(c: _Ctx, end: int) -> None:
     """
     size = c.size
     if size is None or size <= end:
+        return
+    if c.tail_deferred:
+        c.interp["trailing_deferred"] = True    # reported when the input ends
         return
     padded_end = -(-end // BLOCK) * BLOCK
     pad = min(size, padded_end) - end
@@ -662,13 +672,17 @@ def _analog_signed(index: ParameterIndex, sink: Diagnostics, engine: UnsignedEng
 
 def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, size: int | None,
                    sink: Diagnostics, limits: Limits, engine: UnsignedEngine,
-                   peek: Peek | None = None) -> tuple[FrameLayout, dict[str, Any]]:
+                   peek: Peek | None = None, tail_deferred: bool = False,
+                   ) -> tuple[FrameLayout, dict[str, Any]]:
     """Resolve every quantity the data decode needs; return the layout and the decisions.
 
     ``peek`` (sources of known size) lets the padding and trailing-byte rules look at
-    up to one block of data bytes; without it those rules are skipped.
+    up to one block of data bytes; without it those rules are skipped, unless
+    ``tail_deferred`` (a pushed input whose size is known before its final block has
+    arrived) leaves them to the end of the input (``interp["padding_deferred"]``,
+    ``interp["trailing_deferred"]``).
     """
-    c = _Ctx(header, index, size, sink, engine, limits, peek=peek)
+    c = _Ctx(header, index, size, sink, engine, limits, peek=peek, tail_deferred=tail_deferred)
     interp = c.interp
     h = header
     params_end = index.walk.end if index.walk.records else 0

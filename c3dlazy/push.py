@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from .decode import FlagStats
-from .errors import C3DError, Diagnostic, LimitExceededError, guard
+from .errors import C3DError, Diagnostic, LimitExceededError, Severity, TruncatedError, guard
 from .feed import FrameFeed
 from .file import C3DFile, Chunk, check_options, parse
 from .header import BLOCK, Header
@@ -59,6 +59,13 @@ class PushReader:
         ``"flag"`` or ``"keep"`` (lenient only), as for :func:`c3dlazy.open`.
     name:
         What :attr:`name` answers (for records and logs).
+    size:
+        The input's total size in bytes when the caller knows it before the end (an
+        HTTP ``Content-Length`` the server enforces, a file's size). The layout is then
+        resolved as for a file of that size (the size settles header/parameter
+        conflicts the same way), with the checks that need the final block run at
+        :meth:`close`. More bytes than ``size`` raise ``SIZE_MISMATCH``; fewer are a
+        truncation (strict: :class:`~c3dlazy.TruncatedError`).
 
     Once :attr:`ready`, the metadata answer as on a :class:`~c3dlazy.C3DFile`
     (``header``, ``parameters``, ``groups``, ``point_labels``, ``frame_count``,
@@ -70,20 +77,25 @@ class PushReader:
 
     def __init__(self, mode: str = "lenient", limits: Limits | None = None,
                  unsigned: bool | None = None, chunk_frames: int = 1024, *,
-                 invalid_points: str = "flag", name: str = "<push>") -> None:
+                 invalid_points: str = "flag", name: str = "<push>",
+                 size: int | None = None) -> None:
         check_options(mode, invalid_points)
         if isinstance(chunk_frames, bool) or not isinstance(chunk_frames, int) or \
                 chunk_frames < 1:
             raise ValueError("chunk_frames must be a positive int")
         if unsigned not in (None, True, False):
             raise ValueError("unsigned must be None, True or False")
+        if size is not None and (isinstance(size, bool) or not isinstance(size, int)
+                                 or size < 0):
+            raise ValueError("size must be None or a non-negative int")
+        self._size = size
         self._mode = mode
         self._limits = limits or Limits()
         self._unsigned = unsigned
         self._chunk_frames = chunk_frames
         self._invalid_points = invalid_points
         self._name = name
-        self._src = FeedBuffer(max_buffer=self._limits.max_stream_header_bytes)
+        self._src = FeedBuffer(max_buffer=self._limits.max_stream_header_bytes, size=size)
         self._need = BLOCK          # try the parse once this many bytes are there
         self._file: C3DFile | None = None
         self._frames: FrameFeed | None = None
@@ -99,6 +111,11 @@ class PushReader:
         mv = memoryview(data)
         if mv.ndim != 1 or mv.itemsize != 1:
             mv = mv.cast("B")
+        if self._size is not None and self.bytes_received + len(mv) > self._size:
+            self._error = C3DError(f"more than the declared {self._size} bytes were fed",
+                                   code="SIZE_MISMATCH", where="input",
+                                   offset=self._size)
+            raise self._error
         self.bytes_received += len(mv)
         if self._quietly_buffered(mv):
             return []
@@ -150,6 +167,13 @@ class PushReader:
             out: list[Chunk] = []
             if self._file is None:
                 out += self._try_parse()
+            if self._size is not None and self.bytes_received < self._size:
+                assert self._file is not None
+                self._file._sink.report(
+                    "SIZE_MISMATCH", "input", f"the input ended after {self.bytes_received} "
+                    f"of the declared {self._size} bytes", raw=self._size,
+                    chosen=self.bytes_received, severity=Severity.ERROR, error=TruncatedError,
+                    offset=self.bytes_received)
             assert self._frames is not None and self._file is not None
             out += self._decoding(self._frames.finish)
             if self._stats is not None and self.frames_done == self._file.frame_count:

@@ -299,17 +299,30 @@ class FeedBuffer:
 
     kind = "stream"
 
-    def __init__(self, *, max_buffer: int = 64 * 1024 * 1024) -> None:
+    def __init__(self, *, max_buffer: int = 64 * 1024 * 1024, size: int | None = None) -> None:
         self._buf = bytearray()
         self._base = 0          # input offset of self._buf[0]
         self._eof = False
         self._max_buffer = max_buffer
+        self._size_hint = size  # the input's total size, when the caller knows it
         self.parsing = True
         self.bytes_read = 0
 
     @property
     def size(self) -> int | None:
-        return self._base + len(self._buf) if self._eof else None
+        if self._eof:
+            return self._base + len(self._buf)
+        return self._size_hint
+
+    @property
+    def size_hint(self) -> int | None:
+        """The total size the caller stated (``PushReader(size=...)``), else ``None``."""
+        return self._size_hint
+
+    @property
+    def tail_pending(self) -> bool:
+        """The size is known (a hint) but the input's final bytes have not arrived yet."""
+        return self._size_hint is not None and not self._eof
 
     @property
     def available(self) -> int:

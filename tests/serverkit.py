@@ -254,3 +254,15 @@ class OneWayStream(io.RawIOBase):
 def record_without_timing(record: dict) -> dict:
     """A validation/summary record without the fields that differ by nature (file, seconds)."""
     return {k: v for k, v in record.items() if k not in ("file", "seconds")}
+
+
+def same_record(a: dict, b: dict) -> bool:
+    """Equal records, the diagnostics compared as a multiset: a reader of pushed bytes
+    reports the end of the input after the analog calibration's diagnostics, a reader of a
+    file before them (the same diagnostics, another order)."""
+    def key(rec: dict) -> dict:
+        out = dict(rec)
+        if isinstance(out.get("diagnostics"), list):
+            out["diagnostics"] = sorted(json.dumps(d, sort_keys=True) for d in out["diagnostics"])
+        return out
+    return key(a) == key(b)

@@ -4,10 +4,13 @@ One service for the module (``--max-upload 8 --read-timeout 3 --idle-timeout 1.5
 --concurrency 8``); expected records come from ``verdict.validate`` /
 ``verdict.summarise`` on the same bytes in this process, never from the server.
 
-The reference is the CLI reading the same bytes as a stream (``c3dlazy validate -
---json < FILE``): an upload is a stream, and where only the file size can settle a
-question (bytes after the last frame, a frame count the file cannot hold) a reader
-of a stream answers differently from one that maps the file (see README, Server).
+An upload with a Content-Length is read with its size known (``PushReader(size=...)``),
+so its record is the one of ``c3dlazy validate FILE --json`` (the file mapped); an
+upload without one (chunked) is a stream of unknown size, whose record is the one of
+``c3dlazy validate - --json < FILE``: where only the size can settle a question (bytes
+after the last frame, a frame count the file cannot hold) the two differ (README, Server).
+Diagnostics are compared as a multiset: a reader of pushed bytes reports the end of the
+input after the calibration's diagnostics, a reader of a file before them.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from serverkit import (
     pieces_of,
     raw_upload,
     record_without_timing,
+    same_record,
 )
 
 from c3dlazy import verdict
@@ -49,6 +53,14 @@ def plain(record: dict) -> dict:
 def cli_record(data: bytes, mode: str = "lenient") -> dict:
     """``c3dlazy validate - --json`` on ``data`` (without file/seconds)."""
     return plain(verdict.validate(OneWayStream(data), mode=mode))
+
+
+def file_record(path: Path, mode: str = "lenient") -> dict:
+    """``c3dlazy validate FILE --json`` (without file/seconds)."""
+    return plain(verdict.validate(str(path), mode=mode))
+
+
+same = same_record
 
 
 @pytest.fixture(scope="module")
@@ -85,23 +97,35 @@ def test_healthz(client):
 @requires_corpus
 @pytest.mark.parametrize("mode", ["lenient", "strict"])
 def test_every_corpus_file_gives_the_cli_record(client, mode):
+    """With a Content-Length: the record of ``c3dlazy validate FILE`` for every file."""
     files = corpus_files()
     assert files
-    mismatched, differs_from_mapped = [], []
+    mismatched = []
     for p in files:
         data = p.read_bytes()
-        expected = cli_record(data, mode)
         r = client.post("/v1/validate", params={"mode": mode, "name": p.name}, content=data)
         assert r.status_code == 200, (corpus_id(p), r.text[:300])
         got = r.json()
         assert got["file"] == p.name
-        if record_without_timing(got) != expected:
+        if not same(record_without_timing(got), file_record(p, mode)):
             mismatched.append(corpus_id(p))
-        if record_without_timing(got) != plain(verdict.validate(str(p), mode=mode)):
-            differs_from_mapped.append(corpus_id(p))
     assert mismatched == []
-    print(f"\n{mode}: {len(differs_from_mapped)} of {len(files)} records differ from "
-          f"'c3dlazy validate FILE' (mapped): {differs_from_mapped[:5]} ...")
+
+
+@requires_corpus
+@pytest.mark.parametrize("mode", ["lenient", "strict"])
+def test_chunked_uploads_give_the_record_of_the_stream(client, mode):
+    """Without a Content-Length (chunked transfer): ``c3dlazy validate - < FILE``."""
+    files = corpus_files()
+    mismatched = []
+    for p in files[::4]:
+        data = p.read_bytes()
+        body = (data[i:i + 65536] for i in range(0, len(data), 65536))
+        r = client.post("/v1/validate", params={"mode": mode}, content=body)
+        assert r.status_code == 200, (corpus_id(p), r.text[:300])
+        if not same(record_without_timing(r.json()), cli_record(data, mode)):
+            mismatched.append(corpus_id(p))
+    assert mismatched == []
 
 
 def ends_in_parameter_window(data: bytes) -> bool:
@@ -119,8 +143,10 @@ def test_small_uploads_give_the_record_of_the_file(client, mode):
     assert len(small) >= 5
     mismatched = []
     for p in small:
-        r = client.post("/v1/validate", params={"mode": mode}, content=p.read_bytes())
-        if record_without_timing(r.json()) != plain(verdict.validate(str(p), mode=mode)):
+        data = p.read_bytes()
+        body = (data[i:i + 4096] for i in range(0, len(data), 4096))   # chunked: no size
+        r = client.post("/v1/validate", params={"mode": mode}, content=body)
+        if not same(record_without_timing(r.json()), file_record(p, mode)):
             mismatched.append(corpus_id(p))
     assert mismatched == []
 
@@ -130,10 +156,10 @@ def test_every_corpus_file_gives_the_summarise_record(client):
     mismatched = []
     for p in corpus_files():
         data = p.read_bytes()
-        expected = plain(verdict.summarise(OneWayStream(data)))
+        expected = plain(verdict.summarise(str(p)))
         r = client.post("/v1/summary", content=data)
         assert r.status_code == 200, (corpus_id(p), r.text[:300])
-        if record_without_timing(r.json()) != expected:
+        if not same(record_without_timing(r.json()), expected):
             mismatched.append(corpus_id(p))
     assert mismatched == []
 
@@ -145,7 +171,7 @@ def test_upload_sent_in_tiny_pieces_gives_the_same_record(service):
     answer = raw_upload(service.port, "/v1/validate?mode=strict", pieces_of(data, 7),
                         length=len(data))
     assert answer.status == 200, answer
-    assert record_without_timing(answer.json()) == cli_record(data, "strict")
+    assert same(record_without_timing(answer.json()), file_record(p, "strict"))
 
 
 # ---------------------------------------------------------------------------------- size

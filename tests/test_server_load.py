@@ -24,7 +24,7 @@ pytest.importorskip("starlette")
 pytest.importorskip("uvicorn")
 
 from conftest import corpus_files, requires_corpus
-from serverkit import OneWayStream, ServiceProcess, record_without_timing
+from serverkit import OneWayStream, ServiceProcess, record_without_timing, same_record
 
 from c3dlazy import verdict
 from fuzz.mutate import mutate
@@ -193,18 +193,18 @@ def test_thousand_uploads_32_in_flight(service):
     assert sorted(e["status"] for e in entries) == sorted(every)
 
     # a sample of the answered uploads: the record equals the CLI's on the same bytes. An
-    # upload is a stream, but one that ends inside the parameter window tells the reader
-    # its size before the layout is resolved, as a file does: the record must equal
-    # `c3dlazy validate - < FILE` or `c3dlazy validate FILE` (it differs from both if wrong)
+    # upload with a Content-Length (or one that ends inside the parameter window) is read
+    # with its size known, as a file is; one without is a stream: the record must equal
+    # `c3dlazy validate FILE` or `c3dlazy validate - < FILE` (it differs from both if wrong)
     answered = [i for i, s in enumerate(final) if s == 200]
     sample = random.Random(7).sample(answered, min(SAMPLE, len(answered)))
     mismatched, as_file = [], 0
     for i in sample:
         got = record_without_timing(outcomes[i].record)
         data = uploads[i][1]
-        if got == plain(verdict.validate(OneWayStream(data), mode="lenient")):
+        if same_record(got, plain(verdict.validate(OneWayStream(data), mode="lenient"))):
             continue
-        if got == plain(verdict.validate(data, mode="lenient")):
+        if same_record(got, plain(verdict.validate(data, mode="lenient"))):
             as_file += 1
             continue
         mismatched.append((i, uploads[i][0]))

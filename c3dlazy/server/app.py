@@ -251,7 +251,7 @@ async def _upload(request: Request, summary: bool) -> Response:
     try:
         ingest = Ingest(mode, name=request.query_params.get("name", "upload"),
                         chunk_frames=cfg.chunk_frames, limits=cfg.limits,
-                        max_seconds=cfg.max_seconds, count_samples=summary)
+                        max_seconds=cfg.max_seconds, count_samples=summary, size=declared)
         refused = await _read_body(request, ingest, svc, log)
     finally:
         svc.in_flight -= 1

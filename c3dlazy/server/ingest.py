@@ -35,11 +35,15 @@ class Ingest:
     """
 
     def __init__(self, mode: str, *, name: str, chunk_frames: int, limits: Limits,
-                 max_seconds: float, count_samples: bool = False) -> None:
+                 max_seconds: float, count_samples: bool = False,
+                 size: int | None = None) -> None:
         self.mode = mode
         self.name = name
         self.max_seconds = float(max_seconds)
-        self.reader = PushReader(mode=mode, limits=limits, chunk_frames=chunk_frames, name=name)
+        # ``size``: the declared Content-Length (enforced by the HTTP layer), so the
+        # layout is resolved as for the file itself
+        self.reader = PushReader(mode=mode, limits=limits, chunk_frames=chunk_frames, name=name,
+                                 size=size)
         self.count_samples = count_samples
         self.valid_counts: np.ndarray | None = None
         self.frames_read = 0

@@ -1,0 +1,128 @@
+"""``PushReader(size=N)``: an input whose total size is known before its end (an HTTP
+Content-Length) is read as the file of that size would be (C3D-FORMAT.md 1.4, 5.6, 5.7,
+6.3: the size settles header/parameter conflicts), with the checks that need the final
+block (block padding, trailing bytes) run when the input ends."""
+
+from __future__ import annotations
+
+import json
+import random
+
+import pytest
+from conftest import corpus_files, corpus_id, requires_corpus
+from test_block_padding import _file
+
+import c3dlazy
+from c3dlazy import verdict
+
+
+def pushed_record(data: bytes, mode: str, *, size: int | None, seed: int = 0) -> dict:
+    """The validation record of ``data`` fed in random pieces (1 byte .. 64 KiB)."""
+    rng = random.Random(seed)
+    r = c3dlazy.PushReader(mode=mode, size=size)
+    frames, error = 0, None
+    try:
+        i = 0
+        while i < len(data):
+            n = rng.choice([1, 7, 512, 4096, 65536])
+            for ch in r.feed(data[i:i + n]):
+                frames = ch.stop
+            i += n
+        for ch in r.close():
+            frames = ch.stop
+    except c3dlazy.C3DError as exc:
+        error = verdict.error_record(exc.code, str(exc))
+    return verdict.validation_record("x", mode, r if r.ready else None, frames, error, 0.0)
+
+
+def comparable(rec: dict) -> dict:
+    """Without file/seconds; diagnostics as a multiset (a pushed input reports the end of
+    the input after the analog calibration's diagnostics, a file before them)."""
+    out = {k: v for k, v in rec.items() if k not in ("file", "seconds")}
+    out["diagnostics"] = sorted(json.dumps(d, sort_keys=True) for d in out["diagnostics"])
+    return out
+
+
+@requires_corpus
+@pytest.mark.parametrize("mode", ["lenient", "strict"])
+def test_every_corpus_file_with_its_size_gives_the_record_of_the_file(mode: str) -> None:
+    mismatched = []
+    for p in corpus_files():
+        data = p.read_bytes()
+        want = comparable(verdict.validate(str(p), mode=mode))
+        got = comparable(pushed_record(data, mode, size=len(data), seed=len(data)))
+        if got != want:
+            mismatched.append(corpus_id(p))
+    assert mismatched == []
+
+
+@requires_corpus
+def test_without_the_size_the_files_settled_by_it_read_as_streams() -> None:
+    """The size hint is what makes the difference: without it these files answer as a
+    stream of unknown size does (the reason the service passes its Content-Length)."""
+    differ = []
+    for rel in ("c3d.org/sample_13/Dance.c3d", "misc/short-copy.c3d"):
+        p = next((q for q in corpus_files() if corpus_id(q) == rel), None)
+        if p is None:
+            pytest.skip(f"{rel} not in the corpus")
+        data = p.read_bytes()
+        want = comparable(verdict.validate(str(p), mode="lenient"))
+        if comparable(pushed_record(data, "lenient", size=None)) != want:
+            differ.append(rel)
+        assert comparable(pushed_record(data, "lenient", size=len(data))) == want
+    assert differ == ["c3d.org/sample_13/Dance.c3d", "misc/short-copy.c3d"]
+
+
+@pytest.mark.parametrize("n, fb", [(65535, 32), (65536, 8), (70000, 600)])
+def test_padding_of_a_count_from_the_size_is_settled_at_the_end(n: int, fb: int) -> None:
+    """ezc3d's saturated encoding (POINT:FRAMES = -1, header 1..65535): the count comes from
+    the size, and the zero frames of the final block are padding, not frames."""
+    raw = _file(n, fb)
+    with c3dlazy.open(raw, mode="lenient") as f:
+        assert f.frame_count == n
+        assert sum(len(c) for c in f.iter_chunks(frames=4096)) == n
+        file_codes = sorted(d.code for d in f.diagnostics)
+    r = c3dlazy.PushReader(mode="lenient", size=len(raw), chunk_frames=4096)
+    chunks = []
+    for i in range(0, len(raw), 50_000):
+        chunks += r.feed(raw[i:i + 50_000])
+    chunks += r.close()
+    assert sum(len(c) for c in chunks) == n == r.frame_count
+    codes = sorted(d.code for d in r.diagnostics)
+    assert codes == file_codes
+    assert ("BLOCK_PADDING" in codes) == (fb <= 512)   # a 600-byte frame cannot be padding
+    assert "TRUNCATED" not in codes
+
+
+def test_more_bytes_than_the_size_are_refused() -> None:
+    raw = _file(100, 16, frames_param=100, last=100)
+    r = c3dlazy.PushReader(size=len(raw) - 1)
+    with pytest.raises(c3dlazy.C3DError) as e:
+        r.feed(raw)
+    assert e.value.code == "SIZE_MISMATCH"
+    with pytest.raises(c3dlazy.C3DError):
+        r.close()
+
+
+@pytest.mark.parametrize("mode", ["lenient", "strict"])
+def test_fewer_bytes_than_the_size_are_a_truncation(mode: str) -> None:
+    raw = _file(2000, 16, frames_param=2000, last=2000)
+    cut = raw[: len(raw) - 5000]
+    r = c3dlazy.PushReader(mode=mode, size=len(raw))
+    got = list(r.feed(cut))
+    if mode == "strict":
+        with pytest.raises(c3dlazy.TruncatedError):
+            r.close()
+        return
+    got += r.close()
+    codes = [d.code for d in r.diagnostics]
+    assert "SIZE_MISMATCH" in codes and "TRUNCATED" in codes
+    assert sum(len(c) for c in got) == r.frame_count < 2000
+
+
+def test_size_must_be_a_non_negative_int() -> None:
+    for bad in (-1, 1.5, True, "10"):
+        with pytest.raises(ValueError):
+            c3dlazy.PushReader(size=bad)  # type: ignore[arg-type]
+
+
