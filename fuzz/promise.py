@@ -755,6 +755,23 @@ def _chunk_size(data: bytes) -> int:
     return (1, 2, 3, 7, 64, 1024)[len(data) % 6]
 
 
+def _frameless_chunk_size(data: bytes, k: int, limits) -> int:
+    """Frames that hold no bytes (no points, no analog channels) make chunks that cost the
+    library nothing but this checker a digest each: up to ``Limits.max_frames_without_data``
+    (65535) of them, in every pass and mode, under tracemalloc, took over 30 s for a 1 KB
+    input on a loaded machine (CI smoke timeout). Such inputs are checked in chunks of at
+    least 1024 frames; the tiny-chunk paths are exercised by every input whose frames hold
+    bytes."""
+    if k >= 1024:
+        return k
+    try:
+        with c3dlazy.open(data, mode="lenient", limits=limits) as f:
+            frameless = f.layout.frame_bytes == 0 and f.frame_count > 1024
+    except C3DError:
+        return k
+    return 1024 if frameless else k
+
+
 def check(data: bytes, *, sources: Iterable[str] = ("bytes",), modes: Iterable[str] = MODES,
           limits: c3dlazy.Limits | None = None, chunk_frames: int | None = None,
           tmpdir: str | None = None, time_budget: float | None = None,
@@ -769,7 +786,7 @@ def check(data: bytes, *, sources: Iterable[str] = ("bytes",), modes: Iterable[s
     data = bytes(data)
     sources = tuple(sources)
     modes = tuple(modes)
-    k = chunk_frames or _chunk_size(data)
+    k = chunk_frames or _frameless_chunk_size(data, _chunk_size(data), limits)
     path = None
     tmp = None
     outcomes: list[Outcome] = []
