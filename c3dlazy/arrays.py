@@ -17,7 +17,7 @@ import numpy as np
 from .errors import C3DError, LimitExceededError
 from .layout import FrameLayout
 
-__all__ = ["FrameReader", "LazyArray", "TimeAxis"]
+__all__ = ["DerivedView", "FrameReader", "LazyArray", "TimeAxis"]
 
 
 class FrameReader:
@@ -447,3 +447,32 @@ class TimeAxis:
 
     def __repr__(self) -> str:
         return f"<TimeAxis {self.name} n={self.shape[0]} rate={self.rate:g}Hz>"
+
+
+class DerivedView:
+    """Base of the lazy views derived from the frame arrays (force-platform signals, the
+    marker selection): the first-axis index alone decides what is read (:meth:`_read`),
+    numpy then applies the rest of the key to that small result."""
+
+    shape: tuple[int, ...]
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def _read(self, first: Any) -> np.ndarray:
+        """The rows selected by the first-axis index ``first`` (all other axes whole)."""
+        raise NotImplementedError
+
+    def __getitem__(self, key: Any) -> np.ndarray:
+        items = key if isinstance(key, tuple) else (key,)
+        first = items[0] if items else slice(None)
+        if first is Ellipsis or first is None:
+            return self[:][key]
+        out = self._read(first)
+        if out.ndim == len(self.shape) - 1:        # an int index dropped the first axis
+            return out[items[1:]]
+        return out[(slice(None), *items[1:])]
+
+    def __array__(self, dtype=None, copy=None) -> np.ndarray:
+        out = self[:]
+        return out if dtype is None else out.astype(dtype)

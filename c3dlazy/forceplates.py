@@ -55,7 +55,7 @@ from typing import Any
 
 import numpy as np
 
-from .arrays import _frame_index
+from .arrays import DerivedView, _frame_index
 from .errors import C3DError, Diagnostics, LimitExceededError, Severity, guard
 
 __all__ = ["COP_MIN_FZ", "ForcePlatform", "PlateArray", "force_platforms"]
@@ -83,7 +83,7 @@ def _moment_length_m(unit: str) -> float | None:
     return _length_m(m.group(1)) if m else None
 
 
-class PlateArray:
+class PlateArray(DerivedView):
     """A lazy ``(samples, 3)`` (or ``(samples, channels)`` for ``raw``) array of one plate.
 
     Indexing reads only the analog samples the first-axis index selects.
@@ -98,23 +98,9 @@ class PlateArray:
 
     ndim = 2
 
-    def __len__(self) -> int:
-        return self.shape[0]
-
-    def __getitem__(self, key: Any) -> np.ndarray:
-        items = key if isinstance(key, tuple) else (key,)
-        first = items[0] if items else slice(None)
-        if first is Ellipsis or first is None:
-            return self[:][key]
+    def _read(self, first: Any) -> np.ndarray:
         with guard(f"computing force platform {self._plate.index + 1} {self.name}"):
-            out = self._plate._compute(first, self.name)
-        if out.ndim == 1:
-            return out[items[1:]]
-        return out[(slice(None), *items[1:])]
-
-    def __array__(self, dtype=None, copy=None) -> np.ndarray:
-        out = self[:]
-        return out if dtype is None else out.astype(dtype)
+            return self._plate._compute(first, self.name)
 
     def __repr__(self) -> str:
         return f"<PlateArray plate {self._plate.index + 1} {self.name} shape={self.shape}>"

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from .arrays import DerivedView
 from .errors import Diagnostics, Severity, guard
 
 __all__ = ["MarkerView", "PointTypes", "read_point_types"]
@@ -99,7 +100,7 @@ def read_point_types(f: Any, sink: Diagnostics) -> PointTypes:
         return PointTypes(tuple(labels), tuple(named.get(lab, MARKER) for lab in labels))
 
 
-class MarkerView:
+class MarkerView(DerivedView):
     """A lazy column selection of ``f.points`` (frames, len(columns), 3).
 
     Indexing reads only the frames the first-axis index selects (through the lazy
@@ -115,22 +116,11 @@ class MarkerView:
 
     ndim = 3
 
-    def __len__(self) -> int:
-        return self.shape[0]
-
-    def __getitem__(self, key: Any) -> np.ndarray:
-        items = key if isinstance(key, tuple) else (key,)
-        first = items[0] if items else slice(None)
-        if first is Ellipsis or first is None:
-            return self[:][key]
+    def _read(self, first: Any) -> np.ndarray:
         rows = self._points[first]
         if rows.ndim == len(self._points.shape) - 1:          # an int dropped the frame axis
-            return rows[self.columns][items[1:]]
-        return rows[:, self.columns][(slice(None), *items[1:])]
-
-    def __array__(self, dtype=None, copy=None) -> np.ndarray:
-        out = self[:]
-        return out if dtype is None else out.astype(dtype)
+            return rows[self.columns]
+        return rows[:, self.columns]
 
     def __repr__(self) -> str:
         return f"<MarkerView shape={self.shape} dtype={self.dtype}>"
