@@ -14,6 +14,7 @@ or the "reserved operand" (sign 1), which has no IEEE value.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,6 +42,84 @@ def _rotate16(x: np.ndarray) -> np.ndarray:
     return (x << np.uint32(16)) | (x >> np.uint32(16))
 
 
+#: values per block: the scratch, the output block and the source block stay in L2/L3
+#: while the passes run (measured: 2**16..2**20 equal within noise; 2**14 loses to call cost)
+VAX_BLOCK = 1 << 18
+_E1 = np.uint32(0x00800000)        # one unit of the exponent field
+_QUARTER = np.float32(0.25)
+_HUGE = np.float32(2.0 ** 127)
+_NINF = np.float32(-np.inf)
+_NAN_BITS = np.float32(np.nan).view(np.uint32)
+
+
+def _as_u4(raw: np.ndarray | bytes | memoryview) -> np.ndarray:
+    """The input as ``<u4`` patterns, a view whenever its items are 4 bytes (any strides)."""
+    if not isinstance(raw, np.ndarray):
+        return np.frombuffer(raw, dtype="<u4")
+    if raw.dtype.itemsize == 4:
+        return raw.view("<u4")
+    return np.ascontiguousarray(raw).view("<u4")
+
+
+def _blocks(x: np.ndarray, block: int) -> Iterator[tuple[np.ndarray, int, int]]:
+    """``(source block, lo, hi)``: pieces of ``x`` covering its C-order positions [lo, hi).
+
+    A flattenable input is cut into 1-D slices; any other is cut along its first
+    axis, so a strided source is read in place instead of being copied whole first.
+    """
+    if x.size == 0:
+        return
+    try:
+        flat = x.reshape(-1) if x.ndim <= 1 else x.reshape(-1, copy=False)
+    except (ValueError, TypeError):     # not flattenable without a copy (or numpy < 2.1)
+        flat = None
+    if flat is not None:
+        for lo in range(0, flat.size, block):
+            yield flat[lo:lo + block], lo, min(lo + block, flat.size)
+        return
+    row = x.size // x.shape[0]
+    rows = max(1, block // row)
+    for r in range(0, x.shape[0], rows):
+        piece = x[r:r + rows]
+        yield piece, r * row, r * row + piece.size
+
+
+def _convert_block(src: np.ndarray, o: np.ndarray, t: np.ndarray) -> int:
+    """VAX patterns ``src`` (any shape) -> IEEE bits in ``o``; ``t`` is scratch of o's size.
+
+    With ``u`` the rotated pattern read as an IEEE float, ``u * 0.25`` is the VAX value
+    for zero and every exponent 1..254 (exact, or correctly rounded to a subnormal for
+    exponents 1-2). Only exponent 255 and exponent 0 with other bits set (dirty zero,
+    reserved operand) differ; two reductions find them without a mask: ``u`` is -inf
+    or NaN for exponent 255 with the sign set, and ``u - 2**23`` (exponent lowered by
+    one) is NaN or >= 2**127 for the other rare patterns, zero becoming -inf.
+    """
+    np.copyto(t.reshape(src.shape), src.view(">u4"))    # b0 b1 b2 b3 -> b3 b2 b1 b0 ...
+    np.copyto(o.view(np.uint16), t.view(">u2"))          # ... -> b2 b3 b0 b1 = w0 << 16 | w1
+    of = o.view(np.float32)
+    low = np.minimum.reduce(of)                          # NaN propagates
+    np.subtract(o, _E1, out=t)
+    high = np.maximum.reduce(t.view(np.float32))
+    if low > _NINF and high < _HUGE:
+        np.multiply(of, _QUARTER, out=of)
+        return 0
+    return _convert_rare(o)
+
+
+def _convert_rare(o: np.ndarray) -> int:
+    """The block ``o`` of rotated patterns holds rare ones: fix those by index."""
+    e = (o >> np.uint32(23)) & np.uint32(0xFF)
+    idx = np.flatnonzero(((e == 0) & (o != 0)) | (e == 255))
+    u = o[idx]
+    o[idx] = 0                        # the multiply then sees no NaN, inf or subnormal
+    of = o.view(np.float32)
+    np.multiply(of, _QUARTER, out=of)
+    big = e[idx] == 255               # (1 + f) * 2**126: the IEEE exponent field 253
+    reserved = ~big & (u >= np.uint32(0x80000000))
+    o[idx] = np.where(big, u - np.uint32(0x01000000), np.where(reserved, _NAN_BITS, 0))
+    return int(np.count_nonzero(reserved))
+
+
 def vax_to_ieee(raw: np.ndarray | bytes | memoryview, out: np.ndarray | None = None
                 ) -> tuple[np.ndarray, int]:
     """Convert VAX F reals to IEEE float32, vectorised and exact.
@@ -51,52 +130,25 @@ def vax_to_ieee(raw: np.ndarray | bytes | memoryview, out: np.ndarray | None = N
     ``out`` (optional) is a C-contiguous 4-byte array of ``raw``'s size that
     receives the float32 values; it may be ``raw`` itself (converted in place).
 
-    Works in cache-sized blocks with in-place integer operations: swap the two
-    16-bit words, subtract 2 from the exponent, zero every exponent < 3; then the
-    rare patterns (exponents 1-2, reserved operands) are recomputed by index in
-    float64 and rounded once to float32.
+    Works in cache-sized blocks of six numpy passes (two byte-swapping copies, a
+    subtraction, two reductions, a multiply; see ``_convert_block``); the rare
+    patterns are fixed by index.
     """
-    if isinstance(raw, np.ndarray):
-        x = raw if raw.dtype == np.dtype("<u4") else np.ascontiguousarray(raw).view("<u4")
-    else:
-        x = np.frombuffer(raw, dtype="<u4")
-    shape = x.shape
-    xf = x.reshape(-1)
+    x = _as_u4(raw)
     if out is None:
-        of = np.empty(xf.shape, np.uint32)
+        of = np.empty(x.size, np.uint32)
     else:
-        if out.size != xf.size or out.dtype.itemsize != 4 or not out.flags.c_contiguous:
+        if out.size != x.size or out.dtype.itemsize != 4 or not out.flags.c_contiguous:
             raise ValueError("out must be a C-contiguous 4-byte array of the input's size")
         of = out.reshape(-1).view(np.uint32)
     n_reserved = 0
-    block = 1 << 16
-    tmp = np.empty(min(block, xf.size), np.uint32)
-    for lo in range(0, xf.size, block):
-        src = xf[lo:lo + block]
-        o = of[lo:lo + block]
-        t = tmp[:src.size]
-        np.right_shift(src, 16, out=t)             # before o is written: o may be src
-        np.left_shift(src, 16, out=o)
-        o |= t                                     # u = w0 << 16 | w1
-        np.bitwise_and(o, 0x7F800000, out=t)       # exponent field
-        normal = t >= 0x01800000                   # e >= 3
-        rare = ~normal
-        rare &= o > 0x007FFFFF                     # e in 1..2, or the sign set with e = 0
-        idx = np.flatnonzero(rare) if rare.any() else None
-        u = o[idx] if idx is not None else None    # the rare patterns, before they change
-        o -= np.uint32(0x01000000)                 # IEEE exponent = e - 2
-        o *= normal                                # e < 3 -> +0.0 (zero, dirty zero)
-        if idx is not None and u is not None:
-            e = ((u >> np.uint32(23)) & np.uint32(0xFF)).astype(np.float64)
-            sign = (u >> np.uint32(31)).astype(bool)
-            frac = (u & np.uint32(0x7FFFFF)).astype(np.float64)
-            vals = np.where(e > 0, (1.0 + frac / 8388608.0) * np.exp2(e - 129.0), 0.0)
-            vals = np.where(sign, -vals, vals)
-            reserved = (e == 0) & sign
-            n_reserved += int(reserved.sum())
-            vals[reserved] = np.nan
-            o[idx] = vals.astype(np.float32).view(np.uint32)
-    values = of.view("<f4").reshape(shape)
+    tmp = np.empty(min(VAX_BLOCK, x.size), np.uint32)
+    with np.errstate(under="ignore"):     # exponents 1-2 are IEEE subnormals: not an error
+        for src, lo, hi in _blocks(x, VAX_BLOCK):
+            if hi - lo > tmp.size:
+                tmp = np.empty(hi - lo, np.uint32)
+            n_reserved += _convert_block(src, of[lo:hi], tmp[:hi - lo])
+    values = of.view("<f4").reshape(x.shape)
     return (values if out is None else out), n_reserved
 
 
