@@ -14,6 +14,7 @@ or the "reserved operand" (sign 1), which has no IEEE value.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -50,6 +51,20 @@ _QUARTER = np.float32(0.25)
 _HUGE = np.float32(2.0 ** 127)
 _NINF = np.float32(-np.inf)
 _NAN_BITS = np.float32(np.nan).view(np.uint32)
+
+
+_local = threading.local()
+
+
+def _scratch(n: int) -> np.ndarray:
+    """``n`` uint32 of this thread's reused scratch: a fresh block-sized array costs more
+    than a pass (allocations that large are mmapped, so every call page-faults them)."""
+    if n > VAX_BLOCK:                   # rows longer than a block: not kept
+        return np.empty(n, np.uint32)
+    buf = getattr(_local, "buf", None)
+    if buf is None or buf.size < n:
+        buf = _local.buf = np.empty(VAX_BLOCK, np.uint32)
+    return buf[:n]
 
 
 def _as_u4(raw: np.ndarray | bytes | memoryview) -> np.ndarray:
@@ -142,12 +157,9 @@ def vax_to_ieee(raw: np.ndarray | bytes | memoryview, out: np.ndarray | None = N
             raise ValueError("out must be a C-contiguous 4-byte array of the input's size")
         of = out.reshape(-1).view(np.uint32)
     n_reserved = 0
-    tmp = np.empty(min(VAX_BLOCK, x.size), np.uint32)
     with np.errstate(under="ignore"):     # exponents 1-2 are IEEE subnormals: not an error
         for src, lo, hi in _blocks(x, VAX_BLOCK):
-            if hi - lo > tmp.size:
-                tmp = np.empty(hi - lo, np.uint32)
-            n_reserved += _convert_block(src, of[lo:hi], tmp[:hi - lo])
+            n_reserved += _convert_block(src, of[lo:hi], _scratch(hi - lo))
     values = of.view("<f4").reshape(x.shape)
     return (values if out is None else out), n_reserved
 
