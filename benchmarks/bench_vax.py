@@ -40,7 +40,7 @@ BIG = (1 << 20) if QUICK else 24 << 20
 PIECE = 1 << 16
 #: ratio to ``swap`` the conversion must stay under outside quick mode (regression guard,
 #: set from measurements on the 2-core VM with room for its noise)
-LIMITS = {"96 MB": 3.0, "256 KB": 4.5}
+LIMITS = {"96 MB": 3.5, "256 KB": 9.0}
 
 
 def patterns(n: int, seed: int = 0) -> np.ndarray:

@@ -44,7 +44,7 @@ def _rotate16(x: np.ndarray) -> np.ndarray:
 
 
 #: values per block: the scratch, the output block and the source block stay in L2/L3
-#: while the passes run (measured: 2**16..2**20 equal within noise; 2**14 loses to call cost)
+#: while the passes run (measured: 2**16..2**19 within noise, 2**14 loses to call costs)
 VAX_BLOCK = 1 << 18
 _E1 = np.uint32(0x00800000)        # one unit of the exponent field
 _QUARTER = np.float32(0.25)
@@ -105,9 +105,12 @@ def _convert_block(src: np.ndarray, o: np.ndarray, t: np.ndarray) -> int:
     With ``u`` the rotated pattern read as an IEEE float, ``u * 0.25`` is the VAX value
     for zero and every exponent 1..254 (exact, or correctly rounded to a subnormal for
     exponents 1-2). Only exponent 255 and exponent 0 with other bits set (dirty zero,
-    reserved operand) differ; two reductions find them without a mask: ``u`` is -inf
-    or NaN for exponent 255 with the sign set, and ``u - 2**23`` (exponent lowered by
-    one) is NaN or >= 2**127 for the other rare patterns, zero becoming -inf.
+    reserved operand) differ, and two reductions find them without a mask: min(u) is
+    -inf or NaN if an exponent-255 pattern has its sign set; max(u - 2**23) is NaN or
+    >= 2**127 if there is a dirty zero (NaN), a reserved operand (+inf, NaN) or an
+    exponent 255 without sign (>= 2**127), while zero becomes -inf there and every
+    other pattern a finite value below 2**127. (No translation and min/max of one
+    array can do it alone: zero's two neighbours, 1 and 2**32 - 1, are both rare.)
     """
     np.copyto(t.reshape(src.shape), src.view(">u4"))    # b0 b1 b2 b3 -> b3 b2 b1 b0 ...
     np.copyto(o.view(np.uint16), t.view(">u2"))          # ... -> b2 b3 b0 b1 = w0 << 16 | w1
