@@ -8,6 +8,7 @@ there is no Python loop per frame or per value.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -132,6 +133,23 @@ class FlagStats:
                 and self.hi > self.lo)
 
 
+class _BlockScratch:
+    """Block-sized buffers reused by every block of one decode: the compacted integer
+    words (integer storage) and the fourth words, contiguous and native."""
+
+    def __init__(self, storage: str, rows: int, points: int, raw_dtype: np.dtype) -> None:
+        self._words = np.empty((rows, points, 3), raw_dtype) if storage == "int" else None
+        self._w4 = np.empty((rows, points), np.int16 if storage == "int" else np.float32)
+        self.words, self.w4 = self._words, self._w4
+
+    def take(self, rows: int) -> _BlockScratch:
+        """These buffers cut to a block of ``rows`` frames (the last block is shorter)."""
+        if rows != len(self._w4):
+            self.w4 = self._w4[:rows]
+            self.words = None if self._words is None else self._words[:rows]
+        return self
+
+
 class PointDecoder:
     """Decodes the point block of frame records for one file (holds the report-once state)."""
 
@@ -151,8 +169,10 @@ class PointDecoder:
             self.sink.report(code, "data section", message, raw=raw, chosen=chosen,
                              severity=severity)
 
-    #: frames per decode block: sized so one block's temporaries stay in the CPU cache
-    BLOCK_BYTES = 1 << 19
+    #: raw point bytes per decode block: one block's raw records, outputs and temporaries
+    #: stay in the CPU cache between the passes (measured: 1 << 19 to 1 << 20 is best here,
+    #: smaller blocks lose to the fixed cost of the ~12 numpy calls a block takes)
+    BLOCK_BYTES = 1 << 20
 
     def decode(self, raw_points: np.ndarray, want: tuple[bool, bool, bool] = (True, True, True),
                out: tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None] | None = None,
@@ -163,10 +183,10 @@ class PointDecoder:
         Outputs are allocated once (or are the caller's ``out`` arrays: C-contiguous,
         of the output's shape and dtype) and filled block by block, each block in one
         cache-sized pass: the X, Y, Z words are compacted by one record copy straight
-        into the output, then converted in place; the common case (a valid fourth
-        word, finite coordinates) costs one comparison of the fourth words and one
-        finiteness test; the rare cases (invalid, non-standard words, non-finite
-        coordinates) are handled by index.
+        into the output and converted in place, the fourth words copied once into a
+        contiguous block buffer; the common case (a standard fourth word, finite
+        coordinates) then costs one comparison of the fourth words and one dot product;
+        the rare cases (invalid, non-standard words, non-finite coordinates) go by index.
         """
         want_xyz, want_res, want_cam = want
         n, p = raw_points.shape[:2]
@@ -179,7 +199,7 @@ class PointDecoder:
             xyz = _check_out(o_xyz, (n, p, 3), np.float32)
             if xyz is None:
                 xyz = np.empty((n, p, 3), np.float32)
-        scratch = None if want_xyz else np.empty((min(n, step), p, 3), np.float32)
+        coords_scratch = None if want_xyz else np.empty((min(n, step), p, 3), np.float32)
         res = cam = None
         if want_res:
             res = _check_out(o_res, (n, p), np.float32)
@@ -187,72 +207,36 @@ class PointDecoder:
         if want_cam:
             cam = _check_out(o_cam, (n, p), np.uint8)
             cam = np.empty((n, p), np.uint8) if cam is None else cam
-        words = (np.empty((min(n, step), p, 3), raw_points.dtype)
-                 if self.layout.storage == "int" and n and p else None)
-        for lo in range(0, n, step):
-            hi = min(n, lo + step)
-            coords = xyz[lo:hi] if xyz is not None else scratch[:hi - lo]  # type: ignore[index]
-            self._decode_block(raw_points[lo:hi], coords,
-                               None if res is None else res[lo:hi],
-                               None if cam is None else cam[lo:hi],
-                               None if words is None else words[:hi - lo], stats)
+        scratch = _BlockScratch(self.layout.storage, min(n, step), p, raw_points.dtype)
+        # casts of non-standard fourth words (NaN, huge) are fixed by index afterwards
+        with np.errstate(invalid="ignore", over="ignore"):
+            for lo in range(0, n, step):
+                hi = min(n, lo + step)
+                coords = xyz[lo:hi] if xyz is not None else coords_scratch[:hi - lo]  # type: ignore[index]
+                self._decode_block(raw_points[lo:hi], coords,
+                                   None if res is None else res[lo:hi],
+                                   None if cam is None else cam[lo:hi],
+                                   scratch.take(hi - lo), stats)
         return xyz, res, cam
 
     def _decode_block(self, raw: np.ndarray, xyz: np.ndarray, res: np.ndarray | None,
-                      cam: np.ndarray | None, words: np.ndarray | None,
+                      cam: np.ndarray | None, scratch: _BlockScratch,
                       stats: FlagStats | None = None) -> None:
         if raw.size == 0:
             if stats is not None:
                 stats.add(0, xyz.reshape(-1, 3)[:0])
             return
-        lay = self.layout
-        if lay.storage == "int" and words is not None:
-            # integers: compact X, Y, Z into block scratch, convert, then scale in place
-            compact_xyz(raw, words)
-            np.copyto(xyz, words, casting="unsafe")
-            xyz *= np.float32(lay.scale)
-            w4 = raw[..., 3]
-            missing = np.flatnonzero(w4 < 0)
-            flagged = missing
+        if self.layout.storage == "int":
+            w4 = self._int_coordinates(raw, xyz, scratch)
+            missing = flagged = np.flatnonzero(w4 < 0)
             unknown = None
-            word = w4.astype(np.int32) if (res is not None or cam is not None) else None
         else:
-            if lay.processor == "dec":
-                bits32 = xyz.view(np.uint32)
-                compact_xyz(raw, bits32)
-                _vals, reserved = vax_to_ieee(bits32, out=bits32)
-                w4f, r4 = vax_to_ieee(raw[..., 3])
-                if reserved or r4:
-                    self._once("DEC_RESERVED_OPERAND",
-                               f"{reserved + r4} VAX reserved operands in frame data read as NaN",
-                               reserved + r4, "nan")
-                bits = w4f.view(np.uint32)
-            else:
-                # Intel/MIPS: the coordinates are copied exactly once, here.
-                compact_xyz(raw, xyz)
-                if lay.processor == "mips":
-                    xyz.byteswap(inplace=True)
-                w4f = raw[..., 3]
-                bits = w4f.view(w4f.dtype.byteorder.replace("=", "") + "u4"
-                                if w4f.dtype.byteorder in "<>" else np.uint32)
+            w4 = self._real_coordinates(raw, xyz, scratch)
             # 0 <= W4 < 32767.0 is the common, standard case: everything else goes by index
-            special = np.flatnonzero(bits >= np.uint32(0x46FFFE00))
-            missing, unknown = self._classify_specials(w4f, special, xyz)
+            special = np.flatnonzero(w4.view(np.uint32) >= np.uint32(0x46FFFE00))
+            missing, unknown = self._classify_specials(w4, special, xyz)
             flagged = missing
-            if not np.isfinite(xyz.reshape(-1)).all():
-                bad = np.flatnonzero(~np.isfinite(xyz).all(axis=-1))
-                if bad.size:
-                    newly = np.setdiff1d(bad, missing, assume_unique=False)
-                    if newly.size:
-                        self._once("NAN_COORDINATES",
-                                   f"{newly.size} points flagged valid have non-finite "
-                                   "coordinates; read as missing", "nan", "missing",
-                                   Severity.INFO)
-                    missing = np.union1d(missing, bad)
-            word = None
-            if res is not None or cam is not None:
-                with np.errstate(invalid="ignore", over="ignore"):
-                    word = w4f.astype(np.int32)   # truncates; specials fixed by index below
+            missing = self._with_nonfinite(xyz, missing)
         flat = xyz.reshape(-1, 3)
         if stats is not None:
             stats.add(flat.shape[0], flat[flagged])
@@ -260,18 +244,70 @@ class PointDecoder:
             self._keep_flagged(flat, flagged)
         elif missing.size:
             xyz.view("V12").reshape(-1)[missing] = _NAN_XYZ
+        if res is not None or cam is not None:
+            word = w4.astype(np.int32)          # truncates; specials are fixed by index
+            self._residuals_and_cameras(word, res, cam, missing, unknown)
+
+    def _int_coordinates(self, raw: np.ndarray, xyz: np.ndarray, scratch: _BlockScratch
+                         ) -> np.ndarray:
+        """Integers: X, Y, Z compacted into block scratch, converted, scaled in place;
+        returns the fourth words (int16, contiguous)."""
+        compact_xyz(raw, scratch.words)
+        np.copyto(xyz, scratch.words, casting="unsafe")
+        xyz *= np.float32(self.layout.scale)
+        np.copyto(scratch.w4, raw[..., 3], casting="unsafe")
+        return scratch.w4
+
+    def _real_coordinates(self, raw: np.ndarray, xyz: np.ndarray, scratch: _BlockScratch
+                          ) -> np.ndarray:
+        """Reals: X, Y, Z copied exactly once, straight into ``xyz``, converted in place;
+        returns the fourth words as native float32 (contiguous)."""
+        if self.layout.processor == "dec":
+            bits32 = xyz.view(np.uint32)
+            compact_xyz(raw, bits32)
+            _vals, reserved = vax_to_ieee(bits32, out=bits32)
+            _w4, r4 = vax_to_ieee(raw[..., 3], out=scratch.w4)
+            if reserved or r4:
+                self._once("DEC_RESERVED_OPERAND",
+                           f"{reserved + r4} VAX reserved operands in frame data read as NaN",
+                           reserved + r4, "nan")
+        else:
+            compact_xyz(raw, xyz)
+            if self.layout.processor == "mips":
+                xyz.byteswap(inplace=True)
+            np.copyto(scratch.w4, raw[..., 3])      # a byte-order conversion is bit-exact
+        return scratch.w4
+
+    def _with_nonfinite(self, xyz: np.ndarray, missing: np.ndarray) -> np.ndarray:
+        """``missing`` plus the points with a non-finite coordinate (reported once).
+
+        The common case is one dot product: it is finite only if every coordinate is (an
+        overflow of finite squares only sends the block to the exact test)."""
+        flat = xyz.reshape(-1)
+        if math.isfinite(np.dot(flat, flat)):
+            return missing
+        bad = np.flatnonzero(~np.isfinite(xyz).all(axis=-1))
+        if not bad.size:
+            return missing
+        newly = np.setdiff1d(bad, missing, assume_unique=False)
+        if newly.size:
+            self._once("NAN_COORDINATES",
+                       f"{newly.size} points flagged valid have non-finite "
+                       "coordinates; read as missing", "nan", "missing", Severity.INFO)
+        return np.union1d(missing, bad)
+
+    def _residuals_and_cameras(self, word: np.ndarray, res: np.ndarray | None,
+                               cam: np.ndarray | None, missing: np.ndarray,
+                               unknown: np.ndarray | None) -> None:
+        """Residual (low byte x scale) and camera mask (bits 8-14) of the fourth words;
+        missing and unknown points get NaN / 0."""
+        gone = missing if unknown is None or not unknown.size else np.union1d(missing, unknown)
         if res is not None:
-            assert word is not None
             np.multiply(word & 0xFF, np.float32(self.scale), out=res, casting="unsafe")
-            res.reshape(-1)[missing] = np.nan
-            if unknown is not None and unknown.size:
-                res.reshape(-1)[unknown] = np.nan
+            res.reshape(-1)[gone] = np.nan
         if cam is not None:
-            assert word is not None
             np.bitwise_and(word >> 8, 0x7F, out=cam, casting="unsafe")
-            cam.reshape(-1)[missing] = 0
-            if unknown is not None and unknown.size:
-                cam.reshape(-1)[unknown] = 0
+            cam.reshape(-1)[gone] = 0
 
     def _keep_flagged(self, flat: np.ndarray, flagged: np.ndarray) -> None:
         """``invalid_points="keep"``: only non-finite and sentinel coordinates are missing."""
@@ -287,11 +323,8 @@ class PointDecoder:
         """Fourth words outside 0..32767 (C3D-FORMAT.md 5.4): (invalid index, unknown index)."""
         if idx.size == 0:
             return idx, idx
-        if w4f.ndim == 2:      # a strided view: gather by (frame, point), no flattening copy
-            picked = w4f[np.divmod(idx, w4f.shape[1])]
-        else:
-            picked = w4f.reshape(-1)[idx]
-        bits = picked.view(picked.dtype.str.replace("f", "u"))
+        picked = w4f.reshape(-1)[idx]
+        bits = picked.view(np.uint32)
         if ((bits > 0x80000000) & (bits < 0xC7000100)).all():
             # the usual case: every special is negative and above -32769.0 (e.g. -1.0):
             # all invalid, none unknown, none saturated, as the float64 rule below says
@@ -370,57 +403,56 @@ def decode_analogs(layout: FrameLayout, records: np.ndarray, cal: AnalogCalibrat
 
     The subtraction and scaling run in float32 on values converted from int16 /
     uint16 (exact below 2**24), never in 16-bit arithmetic. Works in cache-sized
-    blocks of whole sample rows: convert into the output, subtract the offsets and
-    multiply by the factors (both tiled once to a block's length, so each step is one
-    contiguous pass). ``out``: a C-contiguous float32 array of the result's shape.
+    blocks of whole frames, read straight from the frame records (the analog block of
+    a frame is not contiguous with the next one's: a flattening copy would be a pass
+    of its own): convert the selected channels into the output, subtract the offsets
+    and multiply by the factors (both tiled once to a block's length, so each step is
+    one contiguous pass). ``out``: a C-contiguous float32 array of the result's shape.
     """
-    raw = records["analog"]
+    raw = records["analog"]                       # (n, S, A), strided by the frame
     n = raw.shape[0]
-    S, A = layout.analog_samples_per_frame, layout.analog_channel_count
-    flat = raw.reshape(n * S, A)
+    S = layout.analog_samples_per_frame
     if isinstance(channel_sel, np.ndarray):
         channel_sel = channel_sel.reshape(-1)
-    src: np.ndarray | None = flat[:, channel_sel]
-    assert src is not None
-    if src.ndim == 1:
-        src = src[:, None]
-    rows, cols = src.shape
-    res = _check_out(out, (rows, cols), np.float32)
+    src = raw[:, :, channel_sel]
+    if src.ndim == 2:
+        src = src[:, :, None]
+    cols = src.shape[2]
+    res = _check_out(out, (n * S, cols), np.float32)
     if res is None:
-        res = np.empty((rows, cols), np.float32)
-    if layout.processor == "dec" and layout.storage == "float":
-        # only the selected channels are converted, straight into the result
-        _vals, reserved = vax_to_ieee(src, out=res)
-        if reserved and sink is not None:
-            sink.report("DEC_RESERVED_OPERAND", "analog data",
-                        f"{reserved} VAX reserved operands in analog data read as NaN",
-                        raw=reserved, chosen="nan")
-        src = None
+        res = np.empty((n * S, cols), np.float32)
+    if not res.size:
+        return res
     off = np.atleast_1d(cal.offset[channel_sel]).astype(np.float32)
     fac = np.atleast_1d(cal.factor[channel_sel]).astype(np.float32)
     fix_cols = None
     if cal.unsigned is not None and layout.storage == "int" and layout.analog_signed:
         fix_cols = np.nonzero(np.atleast_1d(cal.unsigned[channel_sel]))[0]
         fix_cols = fix_cols if fix_cols.size else None
-    sub, mul = bool(np.any(off != 0)), bool(np.any(fac != 1))
-    step = max(1, ANALOG_BLOCK_BYTES // max(1, 4 * cols))
-    if rows and cols:
-        reps = min(rows, step)
-        off_t = np.tile(off, reps) if sub else None
-        fac_t = np.tile(fac, reps) if mul else None
-        for lo in range(0, rows, step):
-            hi = min(rows, lo + step)
-            blk = res[lo:hi]
-            if src is not None:
-                np.copyto(blk, src[lo:hi], casting="unsafe")
-            if fix_cols is not None:
-                part = blk[:, fix_cols]
-                part[part < 0] += np.float32(65536.0)
-                blk[:, fix_cols] = part
-            line = blk.reshape(-1)
-            m = line.size
-            if off_t is not None:
-                np.subtract(line, off_t[:m], out=line)
-            if fac_t is not None:
-                np.multiply(line, fac_t[:m], out=line)
+    step = max(1, ANALOG_BLOCK_BYTES // max(1, 4 * cols * S))      # frames per block
+    reps = min(n, step) * S
+    off_t = np.tile(off, reps) if np.any(off != 0) else None
+    fac_t = np.tile(fac, reps) if np.any(fac != 1) else None
+    vax = layout.processor == "dec" and layout.storage == "float"
+    reserved = 0
+    for lo in range(0, n, step):
+        hi = min(n, lo + step)
+        blk = res[lo * S:hi * S]
+        if vax:        # only the selected channels are converted, straight into the result
+            reserved += vax_to_ieee(src[lo:hi], out=blk)[1]
+        else:
+            np.copyto(blk.reshape(hi - lo, S, cols), src[lo:hi], casting="unsafe")
+        if fix_cols is not None:
+            part = blk[:, fix_cols]
+            part[part < 0] += np.float32(65536.0)
+            blk[:, fix_cols] = part
+        line = blk.reshape(-1)
+        if off_t is not None:
+            np.subtract(line, off_t[:line.size], out=line)
+        if fac_t is not None:
+            np.multiply(line, fac_t[:line.size], out=line)
+    if reserved and sink is not None:
+        sink.report("DEC_RESERVED_OPERAND", "analog data",
+                    f"{reserved} VAX reserved operands in analog data read as NaN",
+                    raw=reserved, chosen="nan")
     return res
