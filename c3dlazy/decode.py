@@ -252,8 +252,10 @@ class PointDecoder:
                          ) -> np.ndarray:
         """Integers: X, Y, Z compacted into block scratch, converted, scaled in place;
         returns the fourth words (int16, contiguous)."""
-        compact_xyz(raw, scratch.words)
-        np.copyto(xyz, scratch.words, casting="unsafe")
+        words = scratch.words
+        assert words is not None          # made for integer storage
+        compact_xyz(raw, words)
+        np.copyto(xyz, words, casting="unsafe")
         xyz *= np.float32(self.layout.scale)
         np.copyto(scratch.w4, raw[..., 3], casting="unsafe")
         return scratch.w4
