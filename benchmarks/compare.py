@@ -3,8 +3,12 @@
 The baseline is the plain numpy reader of issue 14: ``np.memmap`` of the data section with
 a structured frame dtype, one conversion of the point and analog words to float32, the
 point scale (integer files), NaN for invalid points (fourth word < 0) and the analog
-offset and factor. It decodes no residuals or camera masks and, for DEC reals, reads the
-bit patterns as IEEE (it skips the VAX conversion). Ratios are wall time over that
+offset and factor. It decodes no residuals or camera masks. For DEC reals its one
+conversion is the plain numpy one (swap the 16-bit halves, read as IEEE, times 0.25: exact
+for every normal value; it ignores exponents 0-2 and 255, which these files do not hold).
+Reading the VAX patterns as if they were IEEE (an earlier version of this baseline) gives
+wrong values *and* a wrong validity mask (no point is invalid), so it did less work than
+any correct reader can. Ratios are wall time over that
 baseline measured in the same run on the same file (lower is better); every figure is the
 best of ``--repeat`` runs, c3dlazy and baseline interleaved so that load drift cancels.
 Peers (and c3dlazy itself for the peak-RSS columns) run in a fresh process each.
@@ -72,19 +76,26 @@ def baseline(path: Path, f: c3dlazy.C3DFile, lo: int = 0, n: int | None = None
     fmt = lay.number_format
     cal = f.calibration
     n = lay.frame_count - lo if n is None else n
-    word = fmt.int16 if lay.storage == "int" else (np.dtype("<f4") if fmt.vax else fmt.float32)
+    word = fmt.int16 if lay.storage == "int" else fmt.float32     # DEC reals: "<u4" words
     P, S, A = lay.point_count, lay.analog_samples_per_frame, lay.analog_channel_count
     rec = np.memmap(path, dtype=np.dtype([("p", word, (P, 4)), ("a", word, (S, A))]),
                     mode="r", offset=lay.frame_offset(lo), shape=(n,))
-    p = rec["p"].astype(np.float32)
+    vax = fmt.vax and lay.storage == "float"
+    p = _plain_vax(rec["p"]) if vax else rec["p"].astype(np.float32)
     xyz = p[..., :3]
     if lay.storage == "int":
         xyz = xyz * np.float32(lay.scale)
     xyz[p[..., 3] < 0] = np.nan
-    a = rec["a"].reshape(n * S, A).astype(np.float32)
+    a = _plain_vax(rec["a"]) if vax else rec["a"].astype(np.float32)
+    a = a.reshape(n * S, A)
     a -= cal.offset.astype(np.float32)
     a *= cal.factor.astype(np.float32)
     return xyz, a
+
+
+def _plain_vax(u: np.ndarray) -> np.ndarray:
+    """VAX F words as float32 the plain numpy way (exact for VAX exponents 3..254)."""
+    return ((u >> 16) | (u << 16)).view("<f4") * np.float32(0.25)
 
 
 def baseline_open(path: Path) -> int:
@@ -141,6 +152,11 @@ def run_local(path: Path, repeat: int) -> dict[str, float]:
         file_bytes = F * f.layout.frame_bytes
         r["file_mb"] = (file_bytes + f.layout.data_offset) / 1e6
         n = min(WINDOW, F)
+        # the two readers must agree, or the ratios compare different work
+        bx, ba = baseline(path, f)
+        np.testing.assert_array_equal(bx, np.asarray(f.points))
+        np.testing.assert_allclose(ba, np.asarray(f.analogs), rtol=1e-6, atol=1e-6)
+        del bx, ba
         ratios = []
         for lo in (0, (F - n) // 2, F - n):
             b, c = best([lambda lo=lo: baseline(path, f, lo, n),
@@ -153,6 +169,7 @@ def run_local(path: Path, repeat: int) -> dict[str, float]:
             lambda: (np.asarray(f.points), np.asarray(f.analogs)),
             lambda: np.asarray(f.points), lambda: np.asarray(f.analogs)], repeat)
         r["baseline_s"] = base
+        r["read_all_s"] = read_all
         r["read_all"] = read_all / base
         sp, sa = best([lambda: f.points[:, [3, 7]], lambda: f.analogs[:, 0]], repeat)
         r["sel_pts_vs_whole"] = sp / pts
@@ -264,7 +281,8 @@ def available(tool: str) -> bool:
 
 
 # ----------------------------------------------------------------------------- report
-def report(kind: str, path: Path, repeat: int, peers: list[str], fresh_repeat: int) -> None:
+def report(kind: str, path: Path, repeat: int, peers: list[str], fresh_repeat: int
+           ) -> dict[str, float]:
     r = run_local(path, repeat)
     with c3dlazy.open(path) as f:
         frames = f.frame_count
@@ -305,6 +323,17 @@ def report(kind: str, path: Path, repeat: int, peers: list[str], fresh_repeat: i
             rss = max(g["rss_mib"] for g in ok)
             cells.append(f"{task} {s / ref:.2f}x {rss:.0f} MiB")
         print(f"    {tool:<8} " + "  |  ".join(cells))
+    return r
+
+
+def print_processor_ratios(results: dict[str, dict[str, float]]) -> None:
+    """Issue 14: a DEC file within 1.5x of the Intel file of the same layout (read all)."""
+    for storage in ("float", "int"):
+        for proc in ("dec", "mips"):
+            a, b = results.get(f"{proc}-{storage}"), results.get(f"intel-{storage}")
+            if a and b:
+                print(f"  {proc} {storage} read all / intel {storage} read all (c3dlazy times) "
+                      f"{a['read_all_s'] / b['read_all_s']:.2f}")
 
 
 def main() -> None:
@@ -324,6 +353,7 @@ def main() -> None:
     print(f"c3dlazy {c3dlazy.__version__ if hasattr(c3dlazy, '__version__') else ''} "
           f"numpy {np.__version__}, {os.cpu_count()} cpus; files in {folder}; "
           f"best of {args.repeat}, interleaved; ratios = tool / plain numpy (lower is better)")
+    results: dict[str, dict[str, float]] = {}
     for kind in args.kinds.split(","):
         frames = args.frames
         if args.mb:
@@ -333,10 +363,12 @@ def main() -> None:
         if not path.exists():
             make_file(path, kind, frames=frames, points=args.points)
         try:
-            report(kind, path, args.repeat, peers, args.fresh_repeat)
+            results[kind] = report(kind, path, args.repeat, peers, args.fresh_repeat)
         finally:
             if not args.dir:
                 os.unlink(path)
+    print()
+    print_processor_ratios(results)
     if not args.dir:
         os.rmdir(folder)
 
