@@ -98,6 +98,16 @@ def _plain_vax(u: np.ndarray) -> np.ndarray:
     return ((u >> 16) | (u << 16)).view("<f4") * np.float32(0.25)
 
 
+def _mapped_records(path: Path, f: c3dlazy.C3DFile) -> np.ndarray:
+    """The data section mapped as frame records of raw words (points, analogs)."""
+    lay = f.layout
+    fmt = lay.number_format
+    word = fmt.int16 if lay.storage == "int" else fmt.float32
+    P, S, A = lay.point_count, lay.analog_samples_per_frame, lay.analog_channel_count
+    return np.memmap(path, dtype=np.dtype([("p", word, (P, 4)), ("a", word, (S, A))]),
+                     mode="r", offset=lay.frame_offset(0), shape=(lay.frame_count,))
+
+
 def baseline_open(path: Path) -> int:
     """The plain header parse: block 1, the parameter section, one walk of its records."""
     with open(path, "rb") as fh:
@@ -172,6 +182,14 @@ def run_local(path: Path, repeat: int) -> dict[str, float]:
         r["read_all_s"] = read_all
         r["read_all"] = read_all / base
         sp, sa = best([lambda: f.points[:, [3, 7]], lambda: f.analogs[:, 0]], repeat)
+        # the floors: plain numpy copies of the mapped bytes (what the memory traffic costs)
+        raw = _mapped_records(path, f)
+        copy_all, copy_ana, copy_col = best([
+            lambda: np.array(raw), lambda: np.array(raw["a"]),
+            lambda: np.array(raw["a"][:, :, 0])], repeat)
+        r["floor_copy"] = copy_all / base
+        r["floor_read_vs_copy"] = read_all / copy_all
+        r["floor_col_vs_ana"] = copy_col / copy_ana
         r["sel_pts_vs_whole"] = sp / pts
         r["sel_ana_vs_whole"] = sa / ana
         r["sel_pts_share"] = 2 / max(1, f.point_count)
@@ -300,7 +318,10 @@ def report(kind: str, path: Path, repeat: int, peers: list[str], fresh_repeat: i
     print(f"  points[:, [3, 7]] vs whole points {r['sel_pts_vs_whole']:.3f} "
           f"(returns {r['sel_pts_share']:.3f} of it)")
     print(f"  analogs[:, 0] vs whole analogs    {r['sel_ana_vs_whole']:.3f} "
-          f"(returns {r['sel_ana_share']:.3f} of it)")
+          f"(returns {r['sel_ana_share']:.3f} of it; a numpy copy of that column of the "
+          f"mapped records costs {r['floor_col_vs_ana']:.3f} of a copy of the analog block)")
+    print(f"  floor: numpy copy of the data section into fresh memory {r['floor_copy']:.2f}x "
+          f"(c3dlazy read all = {r['floor_read_vs_copy']:.2f} of that copy)")
     print(f"  open                              {r['open_ratio']:.2f}x the plain header "
           f"parse, {r['open_ms']:.2f} ms; 10 GB sparse file {r['open_sparse_ms']:.2f} ms")
     tools = ["c3dlazy"] + [p for p in peers if available(p)]

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import parallel
 from .errors import Diagnostics, Severity
 from .layout import FrameLayout
 from .numbers import vax_to_ieee
@@ -126,6 +127,14 @@ class FlagStats:
             self.lo = min(self.lo, float(real.min()))
             self.hi = max(self.hi, float(real.max()))
 
+    def merge(self, other: FlagStats) -> None:
+        """Add the counts of another pass over other frames (a parallel range)."""
+        self.samples += other.samples
+        self.flagged += other.flagged
+        self.nonfinite += other.nonfinite
+        self.lo = min(self.lo, other.lo)
+        self.hi = max(self.hi, other.hi)
+
     @property
     def all_invalid_but_real(self) -> bool:
         """Every sample flagged, every coordinate finite, and the coordinates vary."""
@@ -133,21 +142,29 @@ class FlagStats:
                 and self.hi > self.lo)
 
 
-class _BlockScratch:
-    """Block-sized buffers reused by every block of one decode: the compacted integer
-    words (integer storage) and the fourth words, contiguous and native."""
+class _RangeWork:
+    """What one thread needs to decode one range of frames: block-sized buffers (the
+    compacted integer words, the fourth words, contiguous and native), its own flag
+    counters, and the diagnostics it found, kept in order until the range is done (so
+    the file reports them as a single-threaded decode would: first range first)."""
 
-    def __init__(self, storage: str, rows: int, points: int, raw_dtype: np.dtype) -> None:
+    def __init__(self, storage: str, rows: int, points: int, raw_dtype: np.dtype,
+                 count_flags: bool) -> None:
         self._words = np.empty((rows, points, 3), raw_dtype) if storage == "int" else None
         self._w4 = np.empty((rows, points), np.int16 if storage == "int" else np.float32)
         self.words, self.w4 = self._words, self._w4
+        self.stats = FlagStats() if count_flags else None
+        self.reports: list[tuple] = []
 
-    def take(self, rows: int) -> _BlockScratch:
-        """These buffers cut to a block of ``rows`` frames (the last block is shorter)."""
+    def take(self, rows: int) -> _RangeWork:
+        """The buffers cut to a block of ``rows`` frames (the last block is shorter)."""
         if rows != len(self._w4):
             self.w4 = self._w4[:rows]
             self.words = None if self._words is None else self._words[:rows]
         return self
+
+    def once(self, code: str, message: str, raw, chosen, severity=Severity.WARN) -> None:
+        self.reports.append((code, message, raw, chosen, severity))
 
 
 class PointDecoder:
@@ -192,14 +209,11 @@ class PointDecoder:
         n, p = raw_points.shape[:2]
         o_xyz, o_res, o_cam = out if out is not None else (None, None, None)
         step = max(1, self.BLOCK_BYTES // max(1, 16 * p))
-        # validity needs the coordinates even when only residuals or cameras are asked
-        # for: then they go to a block-sized scratch buffer, not a full-size output
         xyz = None
         if want_xyz:
             xyz = _check_out(o_xyz, (n, p, 3), np.float32)
             if xyz is None:
                 xyz = np.empty((n, p, 3), np.float32)
-        coords_scratch = None if want_xyz else np.empty((min(n, step), p, 3), np.float32)
         res = cam = None
         if want_res:
             res = _check_out(o_res, (n, p), np.float32)
@@ -207,36 +221,59 @@ class PointDecoder:
         if want_cam:
             cam = _check_out(o_cam, (n, p), np.uint8)
             cam = np.empty((n, p), np.uint8) if cam is None else cam
-        scratch = _BlockScratch(self.layout.storage, min(n, step), p, raw_points.dtype)
+
+        def work(lo: int, hi: int) -> _RangeWork:
+            return self._decode_range(raw_points[lo:hi],
+                                      None if xyz is None else xyz[lo:hi],
+                                      None if res is None else res[lo:hi],
+                                      None if cam is None else cam[lo:hi],
+                                      step, stats is not None)
+
+        for done in parallel.run_parts(work, parallel.split(n, 16 * p, align=step)):
+            for report in done.reports:
+                self._once(*report)
+            if stats is not None and done.stats is not None:
+                stats.merge(done.stats)
+        return xyz, res, cam
+
+    def _decode_range(self, raw: np.ndarray, xyz: np.ndarray | None, res: np.ndarray | None,
+                      cam: np.ndarray | None, step: int, count_flags: bool) -> _RangeWork:
+        """Frames of one range, block by block (runs in a worker thread)."""
+        n, p = raw.shape[:2]
+        work = _RangeWork(self.layout.storage, min(n, step), p, raw.dtype, count_flags)
+        # validity needs the coordinates even when only residuals or cameras are asked
+        # for: then they go to a block-sized scratch buffer, not a full-size output
+        coords_scratch = None if xyz is not None else np.empty((min(n, step), p, 3),
+                                                               np.float32)
         # casts of non-standard fourth words (NaN, huge) are fixed by index afterwards
         with np.errstate(invalid="ignore", over="ignore"):
             for lo in range(0, n, step):
                 hi = min(n, lo + step)
                 coords = xyz[lo:hi] if xyz is not None else coords_scratch[:hi - lo]  # type: ignore[index]
-                self._decode_block(raw_points[lo:hi], coords,
+                self._decode_block(raw[lo:hi], coords,
                                    None if res is None else res[lo:hi],
                                    None if cam is None else cam[lo:hi],
-                                   scratch.take(hi - lo), stats)
-        return xyz, res, cam
+                                   work.take(hi - lo))
+        return work
 
     def _decode_block(self, raw: np.ndarray, xyz: np.ndarray, res: np.ndarray | None,
-                      cam: np.ndarray | None, scratch: _BlockScratch,
-                      stats: FlagStats | None = None) -> None:
+                      cam: np.ndarray | None, work: _RangeWork) -> None:
+        stats = work.stats
         if raw.size == 0:
             if stats is not None:
                 stats.add(0, xyz.reshape(-1, 3)[:0])
             return
         if self.layout.storage == "int":
-            w4 = self._int_coordinates(raw, xyz, scratch)
+            w4 = self._int_coordinates(raw, xyz, work)
             missing = flagged = np.flatnonzero(w4 < 0)
             unknown = None
         else:
-            w4 = self._real_coordinates(raw, xyz, scratch)
+            w4 = self._real_coordinates(raw, xyz, work)
             # 0 <= W4 < 32767.0 is the common, standard case: everything else goes by index
             special = np.flatnonzero(w4.view(np.uint32) >= np.uint32(0x46FFFE00))
-            missing, unknown = self._classify_specials(w4, special, xyz)
+            missing, unknown = self._classify_specials(w4, special, xyz, work)
             flagged = missing
-            missing = self._with_nonfinite(xyz, missing)
+            missing = self._with_nonfinite(xyz, missing, work)
         flat = xyz.reshape(-1, 3)
         if stats is not None:
             stats.add(flat.shape[0], flat[flagged])
@@ -248,7 +285,7 @@ class PointDecoder:
             word = w4.astype(np.int32)          # truncates; specials are fixed by index
             self._residuals_and_cameras(word, res, cam, missing, unknown)
 
-    def _int_coordinates(self, raw: np.ndarray, xyz: np.ndarray, scratch: _BlockScratch
+    def _int_coordinates(self, raw: np.ndarray, xyz: np.ndarray, scratch: _RangeWork
                          ) -> np.ndarray:
         """Integers: X, Y, Z compacted into block scratch, converted, scaled in place;
         returns the fourth words (int16, contiguous)."""
@@ -260,7 +297,7 @@ class PointDecoder:
         np.copyto(scratch.w4, raw[..., 3], casting="unsafe")
         return scratch.w4
 
-    def _real_coordinates(self, raw: np.ndarray, xyz: np.ndarray, scratch: _BlockScratch
+    def _real_coordinates(self, raw: np.ndarray, xyz: np.ndarray, scratch: _RangeWork
                           ) -> np.ndarray:
         """Reals: X, Y, Z copied exactly once, straight into ``xyz``, converted in place;
         returns the fourth words as native float32 (contiguous)."""
@@ -270,7 +307,7 @@ class PointDecoder:
             _vals, reserved = vax_to_ieee(bits32, out=bits32)
             _w4, r4 = vax_to_ieee(raw[..., 3], out=scratch.w4)
             if reserved or r4:
-                self._once("DEC_RESERVED_OPERAND",
+                scratch.once("DEC_RESERVED_OPERAND",
                            f"{reserved + r4} VAX reserved operands in frame data read as NaN",
                            reserved + r4, "nan")
         else:
@@ -280,7 +317,8 @@ class PointDecoder:
             np.copyto(scratch.w4, raw[..., 3])      # a byte-order conversion is bit-exact
         return scratch.w4
 
-    def _with_nonfinite(self, xyz: np.ndarray, missing: np.ndarray) -> np.ndarray:
+    def _with_nonfinite(self, xyz: np.ndarray, missing: np.ndarray, work: _RangeWork
+                        ) -> np.ndarray:
         """``missing`` plus the points with a non-finite coordinate (reported once).
 
         The common case is one dot product: it is finite only if every coordinate is (an
@@ -293,7 +331,7 @@ class PointDecoder:
             return missing
         newly = np.setdiff1d(bad, missing, assume_unique=False)
         if newly.size:
-            self._once("NAN_COORDINATES",
+            work.once("NAN_COORDINATES",
                        f"{newly.size} points flagged valid have non-finite "
                        "coordinates; read as missing", "nan", "missing", Severity.INFO)
         return np.union1d(missing, bad)
@@ -320,8 +358,8 @@ class PointDecoder:
         if bad.any():
             flat[bad] = np.nan
 
-    def _classify_specials(self, w4f: np.ndarray, idx: np.ndarray, xyz: np.ndarray
-                           ) -> tuple[np.ndarray, np.ndarray]:
+    def _classify_specials(self, w4f: np.ndarray, idx: np.ndarray, xyz: np.ndarray,
+                           work: _RangeWork) -> tuple[np.ndarray, np.ndarray]:
         """Fourth words outside 0..32767 (C3D-FORMAT.md 5.4): (invalid index, unknown index)."""
         if idx.size == 0:
             return idx, idx
@@ -338,7 +376,7 @@ class PointDecoder:
         word = np.trunc(safe).astype(np.int64) & 0xFFFF
         invalid = in_range & ((safe < 0) | (word >= 0x8000))
         if unknown.size:
-            self._once("W4_NONSTANDARD",
+            work.once("W4_NONSTANDARD",
                        f"{unknown.size} fourth words are not a 16-bit residual/camera word "
                        "(non-integral, huge or NaN); residual and cameras unknown, validity "
                        "from the coordinates", "non-standard", "unknown")
@@ -348,12 +386,12 @@ class PointDecoder:
             odd = idx[sat][zero]
             if odd.size:
                 if self.sink.strict:
-                    self._once("W4_NONSTANDARD",
+                    work.once("W4_NONSTANDARD",
                                f"{odd.size} points at (0,0,0) with fourth word 32767 read as "
                                "valid (the rule); lenient mode treats them as invalid",
                                32767, "valid")
                 else:
-                    self._once("W4_32767_INVALID",
+                    work.once("W4_32767_INVALID",
                                f"{odd.size} points at (0,0,0) with fourth word 32767 treated "
                                "as invalid", 32767, "invalid")
                     invalid = invalid.copy()
@@ -436,23 +474,29 @@ def decode_analogs(layout: FrameLayout, records: np.ndarray, cal: AnalogCalibrat
     off_t = np.tile(off, reps) if np.any(off != 0) else None
     fac_t = np.tile(fac, reps) if np.any(fac != 1) else None
     vax = layout.processor == "dec" and layout.storage == "float"
-    reserved = 0
-    for lo in range(0, n, step):
-        hi = min(n, lo + step)
-        blk = res[lo * S:hi * S]
-        if vax:        # only the selected channels are converted, straight into the result
-            reserved += vax_to_ieee(src[lo:hi], out=blk)[1]
-        else:
-            np.copyto(blk.reshape(hi - lo, S, cols), src[lo:hi], casting="unsafe")
-        if fix_cols is not None:
-            part = blk[:, fix_cols]
-            part[part < 0] += np.float32(65536.0)
-            blk[:, fix_cols] = part
-        line = blk.reshape(-1)
-        if off_t is not None:
-            np.subtract(line, off_t[:line.size], out=line)
-        if fac_t is not None:
-            np.multiply(line, fac_t[:line.size], out=line)
+
+    def work(f0: int, f1: int) -> int:
+        """Frames [f0, f1) block by block (runs in a worker thread); reserved operands."""
+        found = 0
+        for lo in range(f0, f1, step):
+            hi = min(f1, lo + step)
+            blk = res[lo * S:hi * S]
+            if vax:    # only the selected channels are converted, straight into the result
+                found += vax_to_ieee(src[lo:hi], out=blk)[1]
+            else:
+                np.copyto(blk.reshape(hi - lo, S, cols), src[lo:hi], casting="unsafe")
+            if fix_cols is not None:
+                part = blk[:, fix_cols]
+                part[part < 0] += np.float32(65536.0)
+                blk[:, fix_cols] = part
+            line = blk.reshape(-1)
+            if off_t is not None:
+                np.subtract(line, off_t[:line.size], out=line)
+            if fac_t is not None:
+                np.multiply(line, fac_t[:line.size], out=line)
+        return found
+
+    reserved = sum(parallel.run_parts(work, parallel.split(n, 4 * cols * S, align=step)))
     if reserved and sink is not None:
         sink.report("DEC_RESERVED_OPERAND", "analog data",
                     f"{reserved} VAX reserved operands in analog data read as NaN",

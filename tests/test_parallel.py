@@ -1,0 +1,181 @@
+"""Decoding in parallel threads (c3dlazy.parallel) gives exactly what one thread gives.
+
+Values, residuals, camera masks, analogs, the diagnostics (and their order) and the
+all-points-invalid verdict are compared between one thread and a forced split into many
+small parts, on every corpus file and on the saved fuzz regressions.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import c3dlazy
+from c3dlazy import decode, parallel
+
+from conftest import CORPUS, corpus_files, corpus_id
+
+REGRESSIONS = sorted((Path(__file__).resolve().parent.parent / "fuzz" / "regressions").glob("*"))
+
+
+@pytest.fixture
+def threads(monkeypatch):
+    """Set the thread count for one test. Parts and blocks are made tiny (4 KiB decode
+    blocks, no minimum part) so that every read of every file splits."""
+    monkeypatch.setattr(decode.PointDecoder, "BLOCK_BYTES", 4096)
+    monkeypatch.setattr(decode, "ANALOG_BLOCK_BYTES", 4096)
+    monkeypatch.setattr(parallel, "MIN_PART_BYTES", 1)
+
+    def use(n: int) -> None:
+        parallel.set_decode_threads(n)
+
+    yield use
+    parallel.set_decode_threads(None)
+
+
+def _everything(source, mode: str) -> tuple:
+    """Every decoded array and the diagnostics of one file, or the error it raises."""
+    try:
+        with c3dlazy.open(source, mode=mode) as f:
+            arrays = [np.asarray(getattr(f, name)) for name in
+                      ("points", "residuals", "camera_masks", "analogs")]
+            window = [f.points[f.frame_count // 3:], f.analogs[:, ::2]]
+            chunks = [(c.start, c.points, c.analogs) for c in f.iter_chunks(frames=7)]
+            verdict = f.all_points_invalid() if f.point_count else None
+            diags = [(d.code, d.severity, d.where, d.message) for d in f.diagnostics]
+        return arrays, window, chunks, verdict, diags
+    except c3dlazy.C3DError as exc:
+        return ("error", exc.code, str(exc))
+
+
+def _assert_same(a, b) -> None:
+    if isinstance(a, tuple) and a and a[0] == "error":
+        assert a == b
+        return
+    arrays_a, window_a, chunks_a, verdict_a, diags_a = a
+    arrays_b, window_b, chunks_b, verdict_b, diags_b = b
+    for x, y in zip(arrays_a + window_a, arrays_b + window_b, strict=True):
+        assert x.dtype == y.dtype and x.shape == y.shape
+        assert x.tobytes() == y.tobytes()        # bit for bit, NaN payloads included
+    assert len(chunks_a) == len(chunks_b)
+    for (s1, p1, a1), (s2, p2, a2) in zip(chunks_a, chunks_b, strict=True):
+        assert s1 == s2 and p1.tobytes() == p2.tobytes() and a1.tobytes() == a2.tobytes()
+    assert verdict_a == verdict_b
+    assert diags_a == diags_b                    # the same reports, in the same order
+
+
+@pytest.mark.skipif(not CORPUS.is_dir(), reason=f"corpus not found at {CORPUS}")
+@pytest.mark.parametrize("path", corpus_files(), ids=corpus_id)
+def test_corpus_files_decode_the_same_in_many_threads(path, threads):
+    threads(1)
+    one = _everything(path, "lenient")
+    threads(5)
+    many = _everything(path, "lenient")
+    _assert_same(one, many)
+
+
+@pytest.mark.parametrize("path", REGRESSIONS, ids=lambda p: p.name)
+@pytest.mark.parametrize("mode", ["strict", "lenient"])
+def test_hostile_inputs_decode_the_same_in_many_threads(path, mode, threads):
+    data = path.read_bytes()
+    threads(1)
+    one = _everything(data, mode)
+    threads(3)
+    many = _everything(data, mode)
+    _assert_same(one, many)
+
+
+def test_a_large_read_is_split_by_default():
+    parallel.set_decode_threads(None)
+    parts = parallel.split(30000, 2560, threads=2)
+    assert parts == [(0, 15000), (15000, 30000)]
+    # a part holds at least MIN_PART_BYTES: small reads stay in the calling thread
+    assert parallel.split(100, 2560, threads=2) == [(0, 100)]
+    assert parallel.split(0, 2560, threads=4) == [(0, 0)]
+
+
+def test_parts_run_in_other_threads_and_in_order():
+    parallel.set_decode_threads(4)
+    try:
+        seen: list[tuple[int, int, str]] = []
+
+        def work(lo: int, hi: int) -> int:
+            seen.append((lo, hi, threading.current_thread().name))
+            return lo
+
+        parts = [(0, 1), (1, 2), (2, 3), (3, 4)]
+        assert parallel.run_parts(work, parts) == [0, 1, 2, 3]
+        names = {name for _lo, _hi, name in seen}
+        assert threading.current_thread().name in names
+        assert any(name.startswith("c3dlazy-decode") for name in names)
+    finally:
+        parallel.set_decode_threads(None)
+
+
+def test_a_failing_part_raises_after_every_part_finished():
+    finished: list[int] = []
+
+    def work(lo: int, hi: int) -> int:
+        if lo == 1:
+            raise ValueError("part 1")
+        threading.Event().wait(0.05)
+        finished.append(lo)
+        return lo
+
+    with pytest.raises(ValueError, match="part 1"):
+        parallel.run_parts(work, [(0, 1), (1, 2), (2, 3)])
+    assert sorted(finished) == [0, 2]
+
+
+def test_parts_follow_the_callers_floating_point_error_state():
+    def work(lo: int, hi: int) -> None:
+        np.float32(1e30) * np.float32(1e30)   # overflow
+
+    with np.errstate(over="raise"), pytest.raises(FloatingPointError):
+        parallel.run_parts(work, [(0, 1), (1, 2)])
+    with np.errstate(over="ignore"):
+        parallel.run_parts(work, [(0, 1), (1, 2)])
+
+
+def _decode_in_child(path: str, queue) -> None:
+    with c3dlazy.open(path) as f:
+        queue.put(float(np.nansum(np.asarray(f.points))))
+
+
+@pytest.mark.skipif("fork" not in multiprocessing.get_all_start_methods(),
+                    reason="no fork on this platform")
+def test_a_forked_child_decodes_in_parallel_too(tmp_path, threads):
+    """The pool of the parent has no threads in a forked child: a new one is made."""
+    threads(2)
+    path = tmp_path / "f.c3d"
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(-100, 100, (2000, 8, 3)).astype(np.float32)
+    c3dlazy.write(path, points=pts, point_rate=100.0)
+    with c3dlazy.open(path) as f:
+        expected = float(np.nansum(np.asarray(f.points)))    # the parent's pool is busy now
+    ctx = multiprocessing.get_context("fork")
+    queue = ctx.Queue()
+    child = ctx.Process(target=_decode_in_child, args=(str(path), queue))
+    child.start()
+    child.join(timeout=60)
+    assert child.exitcode == 0, "the forked child hung or failed"
+    assert queue.get(timeout=5) == expected
+
+
+def test_thread_setting_is_checked(monkeypatch):
+    for bad in (0, -1, 65, 1.5, True, "2"):
+        with pytest.raises(ValueError):
+            parallel.set_decode_threads(bad)     # type: ignore[arg-type]
+    monkeypatch.setenv("C3DLAZY_THREADS", "3")
+    assert parallel.decode_threads() == 3
+    monkeypatch.setenv("C3DLAZY_THREADS", "1")
+    assert parallel.decode_threads() == 1
+    monkeypatch.setenv("C3DLAZY_THREADS", "lots")
+    assert 1 <= parallel.decode_threads() <= parallel.MAX_THREADS
+    parallel.set_decode_threads(2)
+    assert parallel.decode_threads() == 2       # the call wins over the environment
+    parallel.set_decode_threads(None)
