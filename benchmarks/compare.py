@@ -38,6 +38,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))   # this checkout's c3dlazy, also when run as a script
 
 import c3dlazy  # noqa: E402
+from c3dlazy import parallel  # noqa: E402
 
 KINDS = ("intel-float", "intel-int", "mips-float", "dec-float", "dec-int")
 PEERS = ("ezc3d", "c3d", "sqzc3d")
@@ -96,6 +97,14 @@ def baseline(path: Path, f: c3dlazy.C3DFile, lo: int = 0, n: int | None = None
 def _plain_vax(u: np.ndarray) -> np.ndarray:
     """VAX F words as float32 the plain numpy way (exact for VAX exponents 3..254)."""
     return ((u >> 16) | (u << 16)).view("<f4") * np.float32(0.25)
+
+
+def _one_thread(fn):
+    parallel.set_decode_threads(1)
+    try:
+        return fn()
+    finally:
+        parallel.set_decode_threads(None)
 
 
 def _mapped_records(path: Path, f: c3dlazy.C3DFile) -> np.ndarray:
@@ -178,6 +187,11 @@ def run_local(path: Path, repeat: int) -> dict[str, float]:
             lambda: baseline(path, f),
             lambda: (np.asarray(f.points), np.asarray(f.analogs)),
             lambda: np.asarray(f.points), lambda: np.asarray(f.analogs)], repeat)
+        # what the second core gives: the same read with decoding kept in one thread
+        (one_thread,) = best([lambda: _one_thread(
+            lambda: (np.asarray(f.points), np.asarray(f.analogs)))], repeat)
+        r["threads"] = parallel.decode_threads()
+        r["one_thread_vs_default"] = one_thread / read_all
         r["baseline_s"] = base
         r["read_all_s"] = read_all
         r["read_all"] = read_all / base
@@ -310,6 +324,8 @@ def report(kind: str, path: Path, repeat: int, peers: list[str], fresh_repeat: i
     print(f"\n== {kind}: {path.name}, {r['file_mb']:.0f} MB, {frames} frames; "
           f"baseline read {base_s * 1e3:.1f} ms, window {win_base * 1e3:.2f} ms")
     print(f"  read all (points + analogs)       {r['read_all']:.2f}x")
+    print(f"  read all in one thread / in {r['threads']:.0f} (the default)  "
+          f"{r['one_thread_vs_default']:.2f}")
     print(f"  into out= buffers, re-read        {r['into_ratio']:.2f}x  "
           f"{r['into_gbs']:.2f} GB/s of file bytes")
     print(f"  1000-frame window start/mid/end   {r['win_start']:.2f} / {r['win_mid']:.2f} / "

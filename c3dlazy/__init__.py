@@ -21,6 +21,7 @@ from .file import C3DFile, open
 from .header import Header, HeaderEvent
 from .layout import FrameLayout
 from .limits import Limits
+from .parallel import decode_threads, set_decode_threads
 from .parameters import Group, Parameter, ParameterNotFound
 from .push import PushReader
 from .repair import Fix, RepairReport, repair  # c3dlazy.repair is the function
@@ -54,7 +55,9 @@ __all__ = [
                      "Writer",
                      "__version__",
                      "copy",
+                     "decode_threads",
                      "open",
                      "repair",
+                     "set_decode_threads",
                      "write",
 ]
