@@ -9,6 +9,7 @@ there is no Python loop per frame or per value.
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -85,6 +86,9 @@ def _overlapping_copy_works() -> bool:
 #: the fast overlapping record copy when this numpy does it as assumed, else column by column
 compact_xyz = _compact_overlapping if _overlapping_copy_works() else _compact_by_columns
 
+#: (low, high): the byte of a native 16-bit word that holds its low / high 8 bits
+_BYTE_OF_WORD = (0, 1) if sys.byteorder == "little" else (1, 0)
+
 #: three NaN coordinates as one 12-byte item, scattered by point index
 _NAN_XYZ = np.full(3, np.nan, np.float32).view("V12")[0]
 
@@ -153,6 +157,7 @@ class _RangeWork:
         self._words = np.empty((rows, points, 3), raw_dtype) if storage == "int" else None
         self._w4 = np.empty((rows, points), np.int16 if storage == "int" else np.float32)
         self.words, self.w4 = self._words, self._w4
+        self._words16: np.ndarray | None = None
         self.stats = FlagStats() if count_flags else None
         self.reports: list[tuple] = []
 
@@ -162,6 +167,14 @@ class _RangeWork:
             self.w4 = self._w4[:rows]
             self.words = None if self._words is None else self._words[:rows]
         return self
+
+    def int16_words(self, w4: np.ndarray) -> np.ndarray:
+        """The block's real fourth words cast to int16 (truncated) in a reused buffer."""
+        if self._words16 is None:
+            self._words16 = np.empty(self._w4.shape, np.int16)
+        out = self._words16[:len(w4)]
+        np.copyto(out, w4, casting="unsafe")
+        return out
 
     def once(self, code: str, message: str, raw, chosen, severity=Severity.WARN) -> None:
         self.reports.append((code, message, raw, chosen, severity))
@@ -282,8 +295,7 @@ class PointDecoder:
         elif missing.size:
             xyz.view("V12").reshape(-1)[missing] = _NAN_XYZ
         if res is not None or cam is not None:
-            word = w4.astype(np.int32)          # truncates; specials are fixed by index
-            self._residuals_and_cameras(word, res, cam, missing, unknown)
+            self._residuals_and_cameras(w4, work, res, cam, missing, unknown)
 
     def _int_coordinates(self, raw: np.ndarray, xyz: np.ndarray, scratch: _RangeWork
                          ) -> np.ndarray:
@@ -336,17 +348,24 @@ class PointDecoder:
                        "coordinates; read as missing", "nan", "missing", Severity.INFO)
         return np.union1d(missing, bad)
 
-    def _residuals_and_cameras(self, word: np.ndarray, res: np.ndarray | None,
+    def _residuals_and_cameras(self, w4: np.ndarray, work: _RangeWork, res: np.ndarray | None,
                                cam: np.ndarray | None, missing: np.ndarray,
                                unknown: np.ndarray | None) -> None:
         """Residual (low byte x scale) and camera mask (bits 8-14) of the fourth words;
-        missing and unknown points get NaN / 0."""
+        missing and unknown points get NaN / 0.
+
+        Reals are cast to 16-bit words first (truncation; every word outside 0..32767 is
+        invalid or unknown and fixed by index), then each byte of the word is read
+        through a byte view: no 32-bit or float64 temporaries."""
+        word = w4 if w4.dtype == np.int16 else work.int16_words(w4)
+        low, high = _BYTE_OF_WORD
+        octets = word.view(np.uint8).reshape(*word.shape, 2)
         gone = missing if unknown is None or not unknown.size else np.union1d(missing, unknown)
         if res is not None:
-            np.multiply(word & 0xFF, np.float32(self.scale), out=res, casting="unsafe")
+            np.multiply(octets[..., low], np.float32(self.scale), out=res)
             res.reshape(-1)[gone] = np.nan
         if cam is not None:
-            np.bitwise_and(word >> 8, 0x7F, out=cam, casting="unsafe")
+            np.bitwise_and(octets[..., high], 0x7F, out=cam)
             cam.reshape(-1)[gone] = 0
 
     def _keep_flagged(self, flat: np.ndarray, flagged: np.ndarray) -> None:

@@ -16,6 +16,7 @@ threads; 1 decodes in the calling thread only.
 
 from __future__ import annotations
 
+import itertools
 import os
 import threading
 from collections.abc import Callable, Sequence
@@ -75,7 +76,7 @@ def split(n: int, bytes_per_item: int, threads: int | None = None, align: int = 
     k = max(1, min(k, (n * max(0, bytes_per_item)) // MIN_PART_BYTES))
     align = max(1, align)
     cuts = sorted({0, n, *(min(n, (n * i // k) // align * align) for i in range(1, k))})
-    return list(zip(cuts[:-1], cuts[1:], strict=True)) or [(0, n)]
+    return list(itertools.pairwise(cuts)) or [(0, n)]
 
 
 def _get_pool() -> ThreadPoolExecutor:
