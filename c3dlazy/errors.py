@@ -8,10 +8,11 @@ lenient mode; WARN and INFO are always recorded, never raised.
 
 from __future__ import annotations
 
-import contextlib
+import contextvars
 import enum
 from collections.abc import Iterator
 from dataclasses import dataclass
+from types import TracebackType
 from typing import Any
 
 import numpy as np
@@ -84,8 +85,12 @@ class LimitExceededError(C3DError):
     """A configured resource limit (:class:`c3dlazy.Limits`) would be exceeded."""
 
 
-@contextlib.contextmanager
-def guard(what: str) -> Iterator[None]:
+#: set while a :class:`guard` is active in this context: a nested guard keeps the outer
+#: one's ``np.errstate`` (entering another costs ~1 us; open() nests a dozen)
+_GUARDED: contextvars.ContextVar[bool] = contextvars.ContextVar("c3dlazy_guarded", default=False)
+
+
+class guard:
     """Safety net around work on file content (open and every lazy read).
 
     A stray exception is a reader bug, not a file problem: it is still surfaced
@@ -96,17 +101,38 @@ def guard(what: str) -> Iterator[None]:
     Floating-point errors are ignored inside: hostile reals overflow, underflow and
     turn NaN, the decoders handle those IEEE results, and a caller's global
     ``np.seterr(all="raise")`` must not change what a file decodes to.
+
+    A class rather than a generator context manager: it runs around every parameter
+    value the layout decodes, and the generator machinery cost 3 us per use. No guard
+    spans a ``yield`` (the caller's code between chunks runs outside), so a nested guard
+    can rely on the outer one's error state.
     """
-    try:
-        with np.errstate(all="ignore"):
-            yield
-    except C3DError:
-        raise
-    except (MemoryError, RecursionError) as exc:
-        raise LimitExceededError(f"resource exhausted while {what}: {type(exc).__name__}",
-                                 code="LIMIT_RESOURCES") from None
-    except Exception as exc:
-        raise C3DError(f"internal error while {what}: {type(exc).__name__}: {exc}",
+
+    __slots__ = ("_errstate", "_token", "_what")
+
+    def __init__(self, what: str) -> None:
+        self._what = what
+        self._errstate: Any = None
+        self._token: Any = None
+
+    def __enter__(self) -> None:
+        if not _GUARDED.get():
+            self._errstate = np.errstate(all="ignore")
+            self._errstate.__enter__()
+            self._token = _GUARDED.set(True)
+
+    def __exit__(self, typ: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> bool:
+        if self._errstate is not None:
+            _GUARDED.reset(self._token)
+            self._errstate.__exit__(typ, exc, tb)
+            self._errstate = None
+        if typ is None or issubclass(typ, C3DError) or not issubclass(typ, Exception):
+            return False
+        if issubclass(typ, (MemoryError, RecursionError)):
+            raise LimitExceededError(f"resource exhausted while {self._what}: {typ.__name__}",
+                                     code="LIMIT_RESOURCES") from None
+        raise C3DError(f"internal error while {self._what}: {typ.__name__}: {exc}",
                        code="INTERNAL") from exc
 
 
