@@ -12,8 +12,10 @@ hostile section cannot loop, recurse or allocate beyond its own size.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
+import struct
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -82,6 +84,31 @@ class RecordRef:
         return self.name.rstrip(" ").upper()
 
 
+_SET = tuple(RecordRef.__dict__[f.name].__set__ for f in dataclasses.fields(RecordRef))
+
+
+def _record(kind: str, offset: int, name_raw: bytes, group_id: int, locked: bool, typ: int,
+            dims: tuple[int, ...], data_offset: int, data_size: int, desc_offset: int,
+            desc_size: int) -> RecordRef:
+    """``RecordRef(...)`` at half the cost: the walk builds one per record of every open,
+    and a frozen dataclass's ``__init__`` sets each field through ``object.__setattr__``;
+    the slots' own descriptors set them directly (unrolled: a loop costs as much again)."""
+    ref = object.__new__(RecordRef)
+    s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10 = _SET
+    s0(ref, kind)
+    s1(ref, offset)
+    s2(ref, name_raw)
+    s3(ref, group_id)
+    s4(ref, locked)
+    s5(ref, typ)
+    s6(ref, dims)
+    s7(ref, data_offset)
+    s8(ref, data_size)
+    s9(ref, desc_offset)
+    s10(ref, desc_size)
+    return ref
+
+
 @dataclass
 class WalkResult:
     records: list[RecordRef]
@@ -97,12 +124,22 @@ def _int8(b: int) -> int:
     return b - 256 if b >= 128 else b
 
 
+# the name checks run once per record of every open: one regex call each, not a generator
+_PRINTABLE = re.compile(rb"[\x20-\x7e]*").fullmatch
+_CONTROL = re.compile(rb"[\x00-\x1f\x7f]").search
+#: the two signed bytes that open every record (name length, group id), and a
+#: parameter's type code (signed) and dimension count (unsigned)
+_PAIR = struct.Struct("bb").unpack_from
+_TYPE_ND = struct.Struct("bB").unpack_from
+_OFFSET = {"<": struct.Struct("<h").unpack_from, ">": struct.Struct(">h").unpack_from}
+
+
 def _printable(name: bytes | memoryview) -> bool:
-    return all(0x20 <= c < 0x7F for c in name)
+    return _PRINTABLE(name) is not None
 
 
 def _has_control(name: bytes | memoryview) -> bool:
-    return any(c < 0x20 or c == 0x7F for c in name)
+    return _CONTROL(name) is not None
 
 
 def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFormat,
@@ -114,6 +151,7 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
     the section header, records start at ``base + 4``.
     """
     buf = section
+    _pair, _type_nd, offset_at = _PAIR, _TYPE_ND, _OFFSET[fmt.byteorder]
 
     def looks_like_record(p: int) -> bool:
         rel = p - base
@@ -157,8 +195,7 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
             reason = "end of section"
             break
         rel = pos - base
-        n = _int8(buf[rel])
-        g = _int8(buf[rel + 1])
+        n, g = _pair(buf, rel)
         if n == 0 or g == 0:
             reason = "terminator"
             break
@@ -181,7 +218,7 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
             reason = "invalid record"
             break
         off_pos = name_end
-        off = fmt.i16(buf, off_pos - base)
+        (off,) = offset_at(buf, off_pos - base)
         body = off_pos + 2
         locked = n < 0
         dims: tuple[int, ...]
@@ -202,8 +239,7 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
                     "parameter type and dimension count run past the section", pos, trunc=True)
                 reason = "cut record"
                 break
-            typ = _int8(buf[body - base])
-            nd = buf[body + 1 - base]
+            typ, nd = _type_nd(buf, body - base)
             if typ not in _TYPE_SIZES:
                 bad("RECORD_INVALID", f"parameter {name!r}: type code {typ} is not -1, 1, 2 or 4",
                     pos, raw=typ)
@@ -277,7 +313,7 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
                             f"record; following the computed end {natural_end}", raw=off,
                             chosen=natural_end - off_pos, offset=off_pos)
         else:
-            records.append(RecordRef(kind, pos, name, gid, locked, typ, dims, data_off,
+            records.append(_record(kind, pos, name, gid, locked, typ, dims, data_off,
                                      data_end - data_off, desc_off if natural_end else data_end,
                                      desc_size if natural_end else 0))
             last_end = data_end
@@ -286,7 +322,7 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
             reason = "unreconciled offset"
             break
 
-        records.append(RecordRef(kind, pos, name, gid, locked, typ, dims, data_off,
+        records.append(_record(kind, pos, name, gid, locked, typ, dims, data_off,
                                  data_end - data_off, desc_off, desc_size))
         last_end = max(data_end, desc_off + desc_size)
         if next_pos is None:
