@@ -131,6 +131,9 @@ _CONTROL = re.compile(rb"[\x00-\x1f\x7f]").search
 #: parameter's type code (signed) and dimension count (unsigned)
 _PAIR = struct.Struct("bb").unpack_from
 _TYPE_ND = struct.Struct("bB").unpack_from
+#: 3.10 on the raw name (Latin-1 maps each byte to the same code point, so this is the
+#: character rule on the decoded name, blanks stripped)
+_NAME_OK = re.compile(rb"[A-Za-z][A-Za-z0-9_]*").fullmatch
 _OFFSET = {"<": struct.Struct("<h").unpack_from, ">": struct.Struct(">h").unpack_from}
 
 
@@ -361,15 +364,19 @@ class Parameter:
     0 dimensions) or a numpy array of shape ``dims`` in Fortran order.
     """
 
-    __slots__ = ("_decoded", "_description", "_index", "_ref", "_value", "group")
+    __slots__ = ("_decoded", "_description", "_index", "_key", "_ref", "_value", "group")
 
-    def __init__(self, group: str, ref: RecordRef, index: ParameterIndex) -> None:
+    def __init__(self, group: str, ref: RecordRef, index: ParameterIndex,
+                 key: str | None = None) -> None:
         self.group = group
         self._ref = ref
         self._index = index
         self._decoded = False
         self._value: Any = None
         self._description: str | None = None
+        # ``GROUP:NAME``, fixed at link time (which computes it anyway): every diagnostic
+        # and look-up of the layout names it
+        self._key = key or f"{group.upper()}:{ref.key}"
 
     # -- fixed fields --------------------------------------------------------
     @property
@@ -378,7 +385,7 @@ class Parameter:
 
     @property
     def key(self) -> str:
-        return f"{self.group.upper()}:{self._ref.key}"
+        return self._key
 
     @property
     def type(self) -> str:
@@ -706,8 +713,9 @@ class ParameterIndex:
                                  f"parameters use group id {ref.group_id}, which no group record "
                                  f"defines; kept in {synth}", raw=ref.group_id, chosen=synth,
                                  offset=ref.offset)
-            p = Parameter(grp.name, ref, self)
             pkey = ref.key
+            full = f"{grp.key}:{pkey}"
+            p = Parameter(grp.name, ref, self, full)
             if pkey in grp.parameters:
                 old = grp.parameters[pkey]
                 self.duplicates.append(old)
@@ -718,11 +726,10 @@ class ParameterIndex:
                                  severity=Severity.WARN if self.sink.strict else Severity.INFO,
                                  offset=ref.offset)
             grp.parameters[pkey] = p
-            self._params[f"{grp.key}:{pkey}"] = p
+            self._params[full] = p
         # 3.10: A-Z 0-9 _, not starting with a digit or _ (lower case is tolerated). Others are
         # accepted: strict with a warning, lenient with INFO (9.2 #8, 9.3).
-        odd = [r.name for r in self.walk.records
-               if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", r.name.rstrip(" "))]
+        odd = [r.name for r in self.walk.records if _NAME_OK(r.name_raw.rstrip(b" ")) is None]
         if odd:
             self.sink.report("NAME_CHARSET", "parameter section",
                              f"{len(odd)} names use characters outside A-Z 0-9 _ (e.g. "
