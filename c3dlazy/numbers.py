@@ -14,6 +14,7 @@ or the "reserved operand" (sign 1), which has no IEEE value.
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass
 
 import numpy as np
@@ -100,6 +101,43 @@ def vax_to_ieee(raw: np.ndarray | bytes | memoryview, out: np.ndarray | None = N
     return (values if out is None else out), n_reserved
 
 
+#: inputs up to this many bytes take :func:`_vax_to_ieee_few` (header reals, scalar
+#: parameters): the vectorised path costs ~25 us of numpy calls however few values it gets
+_FEW_BYTES = 64
+
+
+def _vax_bits(u: int) -> tuple[int, bool]:
+    """IEEE float32 bits of one VAX F pattern ``u = w0 << 16 | w1``, and whether it is a
+    reserved operand: integer arithmetic giving exactly what :func:`vax_to_ieee` gives."""
+    e = (u >> 23) & 0xFF
+    if e >= 3:
+        return u - 0x01000000, False
+    if u <= 0x007FFFFF:
+        return 0, False                         # exponent 0, sign 0: zero (dirty zero)
+    if e == 0:
+        return 0x7FC00000, True                 # sign 1, exponent 0: NaN, counted
+    # exponent 1-2: (2**23 + frac) * 2**(e - 152), an IEEE subnormal of unit 2**-149,
+    # rounded half to even (as the float64 -> float32 cast does)
+    m, shift = (1 << 23) | (u & 0x7FFFFF), 3 - e
+    q, r = m >> shift, m & ((1 << shift) - 1)
+    half = 1 << (shift - 1)
+    if r > half or (r == half and q & 1):
+        q += 1
+    return (u & 0x80000000) | q, False
+
+
+def _vax_to_ieee_few(raw: bytes | memoryview) -> tuple[np.ndarray, int]:
+    n = len(raw) // 4
+    words = struct.unpack(f"<{2 * n}H", raw)
+    bits = []
+    n_reserved = 0
+    for i in range(0, 2 * n, 2):
+        b, reserved = _vax_bits(words[i] << 16 | words[i + 1])
+        bits.append(b)
+        n_reserved += reserved
+    return np.array(bits, dtype=np.uint32).view("<f4"), n_reserved
+
+
 def ieee_to_vax(values: np.ndarray) -> np.ndarray:
     """Encode float32 values as VAX F; returns a ``<u4`` array to write as bytes.
 
@@ -176,6 +214,8 @@ class NumberFormat:
     def reals(self, buf: bytes | memoryview | np.ndarray) -> tuple[np.ndarray, int]:
         """Reals as native float32 plus the number of DEC reserved operands (NaN)."""
         if self.vax:
+            if not isinstance(buf, np.ndarray) and len(buf) <= _FEW_BYTES and not len(buf) % 4:
+                return _vax_to_ieee_few(buf)
             return vax_to_ieee(buf)
         arr = np.frombuffer(buf, dtype=self.float32) if not isinstance(buf, np.ndarray) else buf
         return arr.astype(np.float32), 0
