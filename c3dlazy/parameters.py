@@ -439,7 +439,7 @@ class Parameter:
     @property
     def value(self) -> Any:
         if not self._decoded:
-            with guard(f"decoding {self.key}"):
+            with guard(f"decoding {self._key}"):
                 self._value = self._decode()
             self._decoded = True
         return self._value
@@ -805,6 +805,16 @@ class ParameterIndex:
 
     def find(self, key: str) -> Parameter | None:
         """Like :meth:`get` with aliases, but ``None`` when absent (used by the layout)."""
+        # the exact names first, as get() tries them, without its exception for a miss
+        # (the layout asks for a dozen names, several absent in most files)
+        gname, sep, pname = key.partition(":")
+        grp = self._groups.get(gname.upper().rstrip(" ")) if sep else None
+        if grp is not None:
+            p = grp.parameters.get(pname.upper().rstrip(" "))
+            if p is not None:
+                return p
+        if self.sink.strict:
+            return None      # strict mode has no fallback: get() would raise
         try:
             return self.get(key, aliases=True)
         except ParameterNotFound:
