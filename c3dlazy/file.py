@@ -740,6 +740,8 @@ def _peek(src, size: int | None):
 
 
 INVALID_POINTS = ("flag", "keep")
+#: Limits is frozen: one default instance serves every open (its checks cost ~5 us)
+_DEFAULT_LIMITS = Limits()
 
 
 def open(source: SourceLike, mode: str = "strict", limits: Limits | None = None, *,
@@ -780,7 +782,7 @@ def open(source: SourceLike, mode: str = "strict", limits: Limits | None = None,
         exception type escapes for any input bytes.
     """
     check_options(mode, invalid_points)
-    limits = limits or Limits()
+    limits = limits or _DEFAULT_LIMITS
     name = os.fspath(source) if isinstance(source, (str, os.PathLike)) else \
         getattr(source, "name", f"<{type(source).__name__}>")
     src, owns = make_source(source, backend, max_stream_buffer=limits.max_stream_header_bytes)

@@ -364,7 +364,8 @@ class Parameter:
     0 dimensions) or a numpy array of shape ``dims`` in Fortran order.
     """
 
-    __slots__ = ("_decoded", "_description", "_index", "_key", "_ref", "_value", "group")
+    __slots__ = ("_decoded", "_description", "_flat", "_index", "_key", "_ref", "_value",
+                 "group")
 
     def __init__(self, group: str, ref: RecordRef, index: ParameterIndex,
                  key: str | None = None) -> None:
@@ -374,6 +375,7 @@ class Parameter:
         self._decoded = False
         self._value: Any = None
         self._description: str | None = None
+        self._flat: np.ndarray | None = None
         # ``GROUP:NAME``, fixed at link time (which computes it anyway): every diagnostic
         # and look-up of the layout names it
         self._key = key or f"{group.upper()}:{ref.key}"
@@ -521,6 +523,13 @@ class Parameter:
         if self._ref.type == -1:
             return np.zeros(0)
         return np.asarray(self.value).reshape(-1, order="F")
+
+    def _numbers(self) -> np.ndarray:
+        """:meth:`flat`, made once: the reader's own read-only look at a numeric value (the
+        layout reads a count or rate several times; each ``flat()`` is a new array)."""
+        if self._flat is None:
+            self._flat = self.flat()
+        return self._flat
 
     def __repr__(self) -> str:
         dims = "x".join(map(str, self.dims)) if self.dims else "scalar"
