@@ -9,6 +9,7 @@ other header words decoded.
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -116,13 +117,22 @@ def _resolve_processor(block1: bytes, psh: ParameterSectionHeader | None, size: 
     return chosen
 
 
+_IEEE_REAL = {"<": struct.Struct("<f").unpack_from, ">": struct.Struct(">f").unpack_from}
+
+
 def _real(fmt: NumberFormat, block1: bytes, pos: int, word: str, sink: Diagnostics) -> float:
+    if not fmt.vax:     # an IEEE real is the float32 as stored: no array for one number
+        return _IEEE_REAL[fmt.byteorder](block1, pos)[0]
     vals, reserved = fmt.reals(block1[pos:pos + 4])
     if reserved:
         sink.report("DEC_RESERVED_OPERAND", word, "VAX reserved operand in a header real",
                     raw=block1[pos:pos + 4], chosen="nan", severity=Severity.ERROR,
                     error=InvalidHeaderError, offset=pos)
     return float(vals[0])
+
+
+_WORDS = {order: tuple(struct.Struct(order + f"{k}H").unpack_from for k in (5, 2, 3))
+          for order in "<>"}
 
 
 def read_header(source, sink: Diagnostics
@@ -142,15 +152,16 @@ def read_header(source, sink: Diagnostics
         # 9.2 #1: the size check comes first; without byte 1 there is no key to test either
         raise NotC3DError(f"{size_known} bytes cannot hold a C3D header", code="FILE_TOO_SMALL",
                           where="header", offset=0)
-    first = source.read(0, 2, "header word 1")
-    pb, key = first[0], first[1]
+    # one read when the whole block is there (the key is still checked before the size)
+    whole = size_known >= BLOCK
+    block1 = source.read(0, BLOCK, "header") if whole else source.read(0, 2, "header word 1")
+    pb, key = block1[0], block1[1]
     if key != KEY:
         raise NotC3DError(f"byte 1 is 0x{key:02X}, not the C3D key 0x50", code="NOT_C3D",
                           where="header word 1 byte 1", offset=1)
     if size_known < BLOCK:
         raise TruncatedError(f"file has {size_known} bytes, the header needs 512",
                              code="FILE_TOO_SMALL", where="header", offset=0)
-    block1 = source.read(0, BLOCK, "header")
 
     psh: ParameterSectionHeader | None = None
     pstart = (pb - 1) * BLOCK
@@ -195,21 +206,25 @@ def read_header(source, sink: Diagnostics
             label = label_raw.split(b"\0", 1)[0].decode("latin-1").rstrip(" ")
             events.append(HeaderEvent(label, float(times[i]), block1[376 + i] != 0))
 
+    # words 2-6 and 9-10, 148-150: one unpack each run instead of a call per word
+    w2, w3, w4, w5, w6 = _WORDS[fmt.byteorder][0](block1, 2)
+    w9, w10 = _WORDS[fmt.byteorder][1](block1, 16)
+    w148, w149, w150 = _WORDS[fmt.byteorder][2](block1, 294)
     header = Header(
         parameter_block=pb,
         key=key,
-        point_count=u16(block1, 2),
-        analog_per_frame=u16(block1, 4),
-        first_frame=u16(block1, 6),
-        last_frame=u16(block1, 8),
-        max_gap=u16(block1, 10),
+        point_count=w2,
+        analog_per_frame=w3,
+        first_frame=w4,
+        last_frame=w5,
+        max_gap=w6,
         scale=_real(fmt, block1, 12, "header words 7-8 (scale)", sink),
-        data_start=u16(block1, 16),
-        analog_samples_per_frame=u16(block1, 18),
+        data_start=w9,
+        analog_samples_per_frame=w10,
         frame_rate=_real(fmt, block1, 20, "header words 11-12 (frame rate)", sink),
-        label_range_key=u16(block1, 294),
-        label_range_block=u16(block1, 296),
-        event_label_key=u16(block1, 298),
+        label_range_key=w148,
+        label_range_block=w149,
+        event_label_key=w150,
         event_count=n_events_raw,
         events=tuple(events),
         processor=fmt.name,
