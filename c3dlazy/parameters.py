@@ -684,10 +684,23 @@ class ParameterIndex:
         return self._bytes(ref.desc_offset, ref.desc_size)
 
     def _link(self) -> None:
+        records = self.walk.records
+        groups = [r for r in records if r.kind == "group"]
+        params = [r for r in records if r.kind == "parameter"]
+        by_id = self._link_groups(groups)
+        self._link_params(params, by_id, {gid: g.key for gid, g in by_id.items()})
+        # 3.10: A-Z 0-9 _, not starting with a digit or _ (lower case is tolerated). Others are
+        # accepted: strict with a warning, lenient with INFO (9.2 #8, 9.3).
+        odd = [r.name for r in records if _NAME_OK(r.name_raw.rstrip(b" ")) is None]
+        if odd:
+            self.sink.report("NAME_CHARSET", "parameter section",
+                             f"{len(odd)} names use characters outside A-Z 0-9 _ (e.g. "
+                             f"{odd[0]!r}); accepted", raw=odd[:10], chosen="accepted",
+                             severity=Severity.WARN if self.sink.strict else Severity.INFO)
+
+    def _link_groups(self, groups: list[RecordRef]) -> dict[int, Group]:
         by_id: dict[int, Group] = {}
-        for ref in self.walk.records:
-            if ref.kind != "group":
-                continue
+        for ref in groups:
             name = ref.name.rstrip(" ")
             if ref.group_id in by_id:
                 self.sink.report("DUPLICATE_GROUP", f"group id {ref.group_id}",
@@ -707,43 +720,45 @@ class ParameterIndex:
                 grp = Group(name, ref.group_id, ref.locked, ref, self)
                 self._groups[key] = grp
             by_id[ref.group_id] = grp
-        for ref in self.walk.records:
-            if ref.kind != "parameter":
-                continue
-            found = by_id.get(ref.group_id)
-            if found is not None:
-                grp = found
-            else:
-                synth = f"__GROUP_{ref.group_id}__"
-                grp = Group(synth, ref.group_id, False, None, self, synthetic=True)
-                by_id[ref.group_id] = grp
-                self._groups[synth] = grp
-                self.sink.report("ORPHAN_PARAM", f"group id {ref.group_id}",
-                                 f"parameters use group id {ref.group_id}, which no group record "
-                                 f"defines; kept in {synth}", raw=ref.group_id, chosen=synth,
-                                 offset=ref.offset)
-            pkey = ref.key
-            full = f"{grp.key}:{pkey}"
+        return by_id
+
+    def _orphan_group(self, ref: RecordRef) -> Group:
+        synth = f"__GROUP_{ref.group_id}__"
+        grp = Group(synth, ref.group_id, False, None, self, synthetic=True)
+        self._groups[synth] = grp
+        self.sink.report("ORPHAN_PARAM", f"group id {ref.group_id}",
+                         f"parameters use group id {ref.group_id}, which no group record "
+                         f"defines; kept in {synth}", raw=ref.group_id, chosen=synth,
+                         offset=ref.offset)
+        return grp
+
+    def _link_params(self, params: list[RecordRef], by_id: dict[int, Group],
+                     gkeys: dict[int, str]) -> None:
+        # per parameter only dict look-ups and one key string: this runs for every record
+        all_params = self._params
+        for ref in params:
+            gid = ref.group_id
+            grp = by_id.get(gid)
+            if grp is None:
+                grp = by_id[gid] = self._orphan_group(ref)
+                gkeys[gid] = grp.key
+            pkey = ref.name_raw.decode("latin-1").rstrip(" ").upper()     # ref.key
+            full = f"{gkeys[gid]}:{pkey}"
             p = Parameter(grp.name, ref, self, full)
-            if pkey in grp.parameters:
-                old = grp.parameters[pkey]
-                self.duplicates.append(old)
-                self.sink.report("DUPLICATE_PARAM", p.key,
-                                 f"{p.key} appears again at byte {ref.offset}; the last one wins "
-                                 f"(earlier at byte {old.offset} kept in .duplicates)",
-                                 raw=old.offset, chosen=ref.offset,
-                                 severity=Severity.WARN if self.sink.strict else Severity.INFO,
-                                 offset=ref.offset)
-            grp.parameters[pkey] = p
-            self._params[full] = p
-        # 3.10: A-Z 0-9 _, not starting with a digit or _ (lower case is tolerated). Others are
-        # accepted: strict with a warning, lenient with INFO (9.2 #8, 9.3).
-        odd = [r.name for r in self.walk.records if _NAME_OK(r.name_raw.rstrip(b" ")) is None]
-        if odd:
-            self.sink.report("NAME_CHARSET", "parameter section",
-                             f"{len(odd)} names use characters outside A-Z 0-9 _ (e.g. "
-                             f"{odd[0]!r}); accepted", raw=odd[:10], chosen="accepted",
-                             severity=Severity.WARN if self.sink.strict else Severity.INFO)
+            members = grp.parameters
+            if pkey in members:
+                self._duplicate(members[pkey], p)
+            members[pkey] = p
+            all_params[full] = p
+
+    def _duplicate(self, old: Parameter, p: Parameter) -> None:
+        self.duplicates.append(old)
+        self.sink.report("DUPLICATE_PARAM", p.key,
+                         f"{p.key} appears again at byte {p.offset}; the last one wins "
+                         f"(earlier at byte {old.offset} kept in .duplicates)",
+                         raw=old.offset, chosen=p.offset,
+                         severity=Severity.WARN if self.sink.strict else Severity.INFO,
+                         offset=p.offset)
 
     # -- look-ups -------------------------------------------------------------
     def _report_once(self, code: str, where: str, message: str, raw: Any, chosen: Any) -> None:
