@@ -153,8 +153,10 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
     ``section`` holds the file bytes ``[base, hard)``; ``base`` is the offset of
     the section header, records start at ``base + 4``.
     """
-    buf = section
+    # slices of bytes are bytes (a pushed section may arrive as a bytearray)
+    buf = section if type(section) is bytes else bytes(section)
     _pair, _type_nd, offset_at = _PAIR, _TYPE_ND, _OFFSET[fmt.byteorder]
+    max_records, max_dims = limits.max_parameter_records, limits.max_dims
 
     def looks_like_record(p: int) -> bool:
         rel = p - base
@@ -187,7 +189,7 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
                     error=InvalidParameterError, offset=at)
 
     while True:
-        if len(records) >= limits.max_parameter_records:
+        if len(records) >= max_records:
             sink.report("LIMIT_PARAMETER_RECORDS", f"byte {pos}",
                         f"more than {limits.max_parameter_records} parameter records",
                         raw=len(records), chosen="stop", severity=Severity.ERROR,
@@ -214,8 +216,8 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
                 pos, raw=nlen, trunc=True)
             reason = "cut record"
             break
-        name = bytes(buf[rel + 2:rel + 2 + nlen])
-        if _has_control(name):
+        name = buf[rel + 2:rel + 2 + nlen]
+        if _CONTROL(name) is not None:
             bad("RECORD_INVALID", f"record name {name!r} holds control bytes (not a record)", pos,
                 raw=name)
             reason = "invalid record"
@@ -248,7 +250,7 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
                     pos, raw=typ)
                 reason = "invalid record"
                 break
-            if nd > limits.max_dims:
+            if nd > max_dims:
                 bad("RECORD_INVALID",
                     f"parameter {name!r}: {nd} dimensions (limit {limits.max_dims})", pos, raw=nd)
                 reason = "invalid record"

@@ -164,12 +164,17 @@ class MmapSource:
     def close(self) -> None:
         if self._fd < 0:
             return
-        with contextlib.suppress(BufferError):
+        # try/except, not contextlib.suppress (~1 us each): this runs at every close
+        try:  # noqa: SIM105
             self._mv.release()
+        except BufferError:
+            pass
         if self._mm is not None:
             # a caller may still hold a zero-copy view; the mapping is freed when it goes
-            with contextlib.suppress(BufferError):
+            try:  # noqa: SIM105
                 self._mm.close()
+            except BufferError:
+                pass
             self._mm = None
         os.close(self._fd)
         self._fd = -1
