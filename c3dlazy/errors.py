@@ -122,13 +122,13 @@ class guard:
             self._token = _GUARDED.set(True)
 
     def __exit__(self, typ: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> bool:
+                 tb: TracebackType | None) -> None:
         if self._errstate is not None:
             _GUARDED.reset(self._token)
             self._errstate.__exit__(typ, exc, tb)
             self._errstate = None
         if typ is None or issubclass(typ, C3DError) or not issubclass(typ, Exception):
-            return False
+            return      # nothing to convert: the exception (if any) propagates as it is
         if issubclass(typ, (MemoryError, RecursionError)):
             raise LimitExceededError(f"resource exhausted while {self._what}: {typ.__name__}",
                                      code="LIMIT_RESOURCES") from None

@@ -12,13 +12,12 @@ hostile section cannot loop, recurse or allocate beyond its own size.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import re
 import struct
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -59,9 +58,12 @@ class ParameterNotFound(C3DError, KeyError):
         return Exception.__str__(self)
 
 
-@dataclass(frozen=True, slots=True)
-class RecordRef:
-    """Where one record lies in the file; nothing decoded but its fixed fields."""
+class RecordRef(NamedTuple):
+    """Where one record lies in the file; nothing decoded but its fixed fields.
+
+    Immutable, compared and hashed by its fields. A named tuple rather than a frozen
+    dataclass: the walk builds one per record of every open, at a third of the cost.
+    """
 
     kind: str               # "group" | "parameter"
     offset: int             # file offset of the record's first byte
@@ -82,31 +84,6 @@ class RecordRef:
     @property
     def key(self) -> str:
         return self.name.rstrip(" ").upper()
-
-
-_SET = tuple(RecordRef.__dict__[f.name].__set__ for f in dataclasses.fields(RecordRef))
-
-
-def _record(kind: str, offset: int, name_raw: bytes, group_id: int, locked: bool, typ: int,
-            dims: tuple[int, ...], data_offset: int, data_size: int, desc_offset: int,
-            desc_size: int) -> RecordRef:
-    """``RecordRef(...)`` at half the cost: the walk builds one per record of every open,
-    and a frozen dataclass's ``__init__`` sets each field through ``object.__setattr__``;
-    the slots' own descriptors set them directly (unrolled: a loop costs as much again)."""
-    ref = object.__new__(RecordRef)
-    s0, s1, s2, s3, s4, s5, s6, s7, s8, s9, s10 = _SET
-    s0(ref, kind)
-    s1(ref, offset)
-    s2(ref, name_raw)
-    s3(ref, group_id)
-    s4(ref, locked)
-    s5(ref, typ)
-    s6(ref, dims)
-    s7(ref, data_offset)
-    s8(ref, data_size)
-    s9(ref, desc_offset)
-    s10(ref, desc_size)
-    return ref
 
 
 @dataclass
@@ -318,7 +295,7 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
                             f"record; following the computed end {natural_end}", raw=off,
                             chosen=natural_end - off_pos, offset=off_pos)
         else:
-            records.append(_record(kind, pos, name, gid, locked, typ, dims, data_off,
+            records.append(RecordRef(kind, pos, name, gid, locked, typ, dims, data_off,
                                      data_end - data_off, desc_off if natural_end else data_end,
                                      desc_size if natural_end else 0))
             last_end = data_end
@@ -327,7 +304,7 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
             reason = "unreconciled offset"
             break
 
-        records.append(_record(kind, pos, name, gid, locked, typ, dims, data_off,
+        records.append(RecordRef(kind, pos, name, gid, locked, typ, dims, data_off,
                                  data_end - data_off, desc_off, desc_size))
         last_end = max(data_end, desc_off + desc_size)
         if next_pos is None:
