@@ -111,6 +111,17 @@ _TYPE_ND = struct.Struct("bB").unpack_from
 #: 3.10 on the raw name (Latin-1 maps each byte to the same code point, so this is the
 #: character rule on the decoded name, blanks stripped)
 _NAME_OK = re.compile(rb"[A-Za-z][A-Za-z0-9_]*").fullmatch
+#: the same rule over all names at once, one per line, blanks allowed before the newline
+_NAMES_OK = re.compile(rb"(?:[A-Za-z][A-Za-z0-9_]* *\n)*").fullmatch
+
+
+def _all_names_ok(records: list[RecordRef]) -> bool:
+    """Every name follows 3.10: one regex call for the common case of a clean section."""
+    joined = b"\n".join([r.name_raw for r in records])
+    # a newline inside a name (the walk never keeps one) would split it: per-name check
+    return joined.count(b"\n") == len(records) - 1 and _NAMES_OK(joined + b"\n") is not None
+
+
 _OFFSET = {"<": struct.Struct("<h").unpack_from, ">": struct.Struct(">h").unpack_from}
 
 
@@ -447,10 +458,20 @@ class Parameter:
         if ref.type == -1:
             strings = self._strings_from(raw)
             return strings[0] if len(ref.dims) <= 1 else strings
-        arr = self._numeric_from(raw)
         if not ref.dims:
-            return arr[0]
-        return arr.reshape(ref.dims, order="F")
+            return self._scalar_from(raw)
+        return self._numeric_from(raw).reshape(ref.dims, order="F")
+
+    def _scalar_from(self, raw: bytes) -> Any:
+        """One stored number as the numpy scalar ``_numeric_from(raw)[0]`` is, without the
+        intermediate array's copy: indexing a stored int or IEEE real already gives a
+        native scalar of the same bits (the layout decodes a dozen scalars per open)."""
+        fmt = self._index.fmt
+        t = self._ref.type
+        if t == 4 and fmt.vax:
+            return self._numeric_from(raw)[0]
+        return np.frombuffer(raw, dtype=np.int8 if t == 1 else fmt.int16 if t == 2
+                             else fmt.float32)[0]
 
     def _numeric_from(self, raw: bytes) -> np.ndarray:
         fmt = self._index.fmt
@@ -670,7 +691,8 @@ class ParameterIndex:
         self._link_params(params, by_id, {gid: g.key for gid, g in by_id.items()})
         # 3.10: A-Z 0-9 _, not starting with a digit or _ (lower case is tolerated). Others are
         # accepted: strict with a warning, lenient with INFO (9.2 #8, 9.3).
-        odd = [r.name for r in records if _NAME_OK(r.name_raw.rstrip(b" ")) is None]
+        odd = [] if _all_names_ok(records) else \
+            [r.name for r in records if _NAME_OK(r.name_raw.rstrip(b" ")) is None]
         if odd:
             self.sink.report("NAME_CHARSET", "parameter section",
                              f"{len(odd)} names use characters outside A-Z 0-9 _ (e.g. "
