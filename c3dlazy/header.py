@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 from .errors import Diagnostics, InvalidHeaderError, NotC3DError, Severity, TruncatedError
-from .numbers import DEC, FORMATS, INTEL, MIPS, PROCESSOR_CODES, NumberFormat
+from .numbers import DEC, FORMATS, INTEL, MIPS, PROCESSOR_CODES, NumberFormat, vax_real
 
 __all__ = ["BLOCK", "Header", "HeaderEvent", "ParameterSectionHeader", "read_header"]
 
@@ -121,14 +121,15 @@ _IEEE_REAL = {"<": struct.Struct("<f").unpack_from, ">": struct.Struct(">f").unp
 
 
 def _real(fmt: NumberFormat, block1: bytes, pos: int, word: str, sink: Diagnostics) -> float:
-    if not fmt.vax:     # an IEEE real is the float32 as stored: no array for one number
+    # one number: struct, no arrays (an IEEE real is the float32 as stored)
+    if not fmt.vax:
         return _IEEE_REAL[fmt.byteorder](block1, pos)[0]
-    vals, reserved = fmt.reals(block1[pos:pos + 4])
+    value, reserved = vax_real(block1, pos)
     if reserved:
         sink.report("DEC_RESERVED_OPERAND", word, "VAX reserved operand in a header real",
                     raw=block1[pos:pos + 4], chosen="nan", severity=Severity.ERROR,
                     error=InvalidHeaderError, offset=pos)
-    return float(vals[0])
+    return value
 
 
 _WORDS = {order: tuple(struct.Struct(order + f"{k}H").unpack_from for k in (5, 2, 3))

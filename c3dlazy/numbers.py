@@ -138,6 +138,14 @@ def _vax_to_ieee_few(raw: bytes | memoryview) -> tuple[np.ndarray, int]:
     return np.array(bits, dtype=np.uint32).view("<f4"), n_reserved
 
 
+def vax_real(buf: bytes | memoryview, pos: int = 0) -> tuple[float, bool]:
+    """The VAX F real at ``buf[pos:pos + 4]`` as a Python float (NaN for a reserved operand),
+    and whether it is one: ``float(vax_to_ieee(...)[0][0])`` without arrays."""
+    w0, w1 = struct.unpack_from("<2H", buf, pos)
+    bits, reserved = _vax_bits(w0 << 16 | w1)
+    return struct.unpack("<f", struct.pack("<I", bits))[0], reserved
+
+
 def ieee_to_vax(values: np.ndarray) -> np.ndarray:
     """Encode float32 values as VAX F; returns a ``<u4`` array to write as bytes.
 
