@@ -454,7 +454,7 @@ class Parameter:
                 raw=list(ref.dims), chosen="empty", severity=Severity.ERROR,
                 error=InvalidParameterError, offset=ref.data_offset)
             return [] if ref.type == -1 else np.zeros(0, dtype=_EMPTY_DTYPES[ref.type])
-        raw = self.raw
+        raw = self._index._bytes(ref.data_offset, ref.data_size)     # self.raw
         if ref.type == -1:
             strings = self._strings_from(raw)
             return strings[0] if len(ref.dims) <= 1 else strings
@@ -528,7 +528,11 @@ class Parameter:
         """:meth:`flat`, made once: the reader's own read-only look at a numeric value (the
         layout reads a count or rate several times; each ``flat()`` is a new array)."""
         if self._flat is None:
-            self._flat = self.flat()
+            if self._ref.type == -1:
+                return self.flat()
+            v = self.value      # flat()'s array, without its asarray for an array value
+            self._flat = v.reshape(-1, order="F") if isinstance(v, np.ndarray) else \
+                np.asarray(v).reshape(-1, order="F")
         return self._flat
 
     def __repr__(self) -> str:
