@@ -44,9 +44,13 @@ LIMITS = {
              "dec-int": 0.6},
     "select_points": 0.2,     # points[:, [3, 7]] over a whole points read
     "select_analog": 1.0,     # analogs[:, 0] over a whole analogs read (same cache lines)
+    # open + close over compare.baseline_open (block 1, the parameter section, one walk of
+    # the record names); 5.2-6.0x measured after the open profile (README), 7.8-10.4x before
+    "open": {"intel-float": 7.0, "intel-int": 7.0, "mips-float": 7.0, "dec-float": 7.5,
+             "dec-int": 7.5},
 }
 TARGETS = {"read_all": {"intel-float": 0.5, "intel-int": 0.5, "mips-float": 0.7},
-           "window": 1.0, "stream": 0.8}
+           "window": 1.0, "stream": 0.8, "open": 2.0}
 
 
 def _limit(task: str, kind: str) -> float:
@@ -158,6 +162,9 @@ def test_ratios(capture, record_property):
                      lambda lo=lo: (f.points[lo:lo + WINDOW], f.analogs[lo * S:(lo + WINDOW) * S])],
                     rounds)
         ratios["window"] = max(ratios.get("window", 0.0), c / b)
+    # open is ~0.3 ms: more rounds for the same confidence
+    bo, co = best([lambda: baseline_open(path), lambda: c3dlazy.open(path).close()], rounds * 5)
+    ratios["open"] = co / bo
     for task, r in ratios.items():
         record_property(task, round(r, 3))
         target = TARGETS.get(task)
