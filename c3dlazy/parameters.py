@@ -782,24 +782,29 @@ class ParameterIndex:
         return not prefix_only or candidate.startswith(wanted) or wanted.startswith(candidate)
 
     def group(self, name: str, *, aliases: bool = False) -> Group:
+        grp = self._group_or_none(name, aliases)
+        if grp is None:
+            raise ParameterNotFound(f"no group {name!r}", code="PARAM_NOT_FOUND", where=name)
+        return grp
+
+    def _group_or_none(self, name: str, aliases: bool) -> Group | None:
         key = name.upper().rstrip(" ")
         grp = self._groups.get(key)
-        if grp is not None:
+        if grp is not None or self.sink.strict:
             return grp
-        if not self.sink.strict:
-            if aliases:
-                for alias, target in _ALIASES_GROUP.items():
-                    if target == key and alias in self._groups:
-                        self._report_once("NAME_ALIAS", name, f"group {alias} used as {key}",
-                                          alias, key)
-                        return self._groups[alias]
-            hits = [g for k, g in self._groups.items() if self._six_char(k, key, aliases)]
-            if len(hits) == 1:
-                self._report_once("NAME_SIX_CHAR_FALLBACK", name,
-                                  f"no group {key}; using {hits[0].name} (same first six "
-                                  "characters)", key, hits[0].name)
-                return hits[0]
-        raise ParameterNotFound(f"no group {name!r}", code="PARAM_NOT_FOUND", where=name)
+        if aliases:
+            for alias, target in _ALIASES_GROUP.items():
+                if target == key and alias in self._groups:
+                    self._report_once("NAME_ALIAS", name, f"group {alias} used as {key}",
+                                      alias, key)
+                    return self._groups[alias]
+        hits = [g for k, g in self._groups.items() if self._six_char(k, key, aliases)]
+        if len(hits) == 1:
+            self._report_once("NAME_SIX_CHAR_FALLBACK", name,
+                              f"no group {key}; using {hits[0].name} (same first six "
+                              "characters)", key, hits[0].name)
+            return hits[0]
+        return None
 
     def get(self, key: str, *, aliases: bool = False) -> Parameter:
         """Look up ``GROUP:PARAM`` (case-insensitive; lenient: six-character fallback).
@@ -812,42 +817,40 @@ class ParameterIndex:
         if not sep:
             raise ParameterNotFound(f"parameter keys are 'GROUP:PARAM', not {key!r}",
                                     code="PARAM_NOT_FOUND", where=key)
-        grp = self.group(gname, aliases=aliases)
+        p = self._param_or_none(self.group(gname, aliases=aliases), key, pname, aliases)
+        if p is None:
+            raise ParameterNotFound(f"no parameter {key!r}", code="PARAM_NOT_FOUND", where=key)
+        return p
+
+    def _param_or_none(self, grp: Group, key: str, pname: str, aliases: bool
+                       ) -> Parameter | None:
         pkey = pname.upper().rstrip(" ")
         p = grp.parameters.get(pkey)
-        if p is not None:
+        if p is not None or self.sink.strict:
             return p
-        if not self.sink.strict:
-            if aliases:
-                for (ag, alias), target in _ALIASES_PARAM.items():
-                    if ag == grp.key and target == pkey and alias in grp.parameters:
-                        self._report_once("NAME_ALIAS", key, f"{ag}:{alias} used as {ag}:{pkey}",
-                                          alias, pkey)
-                        return grp.parameters[alias]
-            hits = [q for k, q in grp.parameters.items() if self._six_char(k, pkey, aliases)]
-            if len(hits) == 1:
-                self._report_once("NAME_SIX_CHAR_FALLBACK", key,
-                                  f"no parameter {pkey}; using {hits[0].key} (same first six "
-                                  "characters)", pkey, hits[0].key)
-                return hits[0]
-        raise ParameterNotFound(f"no parameter {key!r}", code="PARAM_NOT_FOUND", where=key)
+        if aliases:
+            for (ag, alias), target in _ALIASES_PARAM.items():
+                if ag == grp.key and target == pkey and alias in grp.parameters:
+                    self._report_once("NAME_ALIAS", key, f"{ag}:{alias} used as {ag}:{pkey}",
+                                      alias, pkey)
+                    return grp.parameters[alias]
+        hits = [q for k, q in grp.parameters.items() if self._six_char(k, pkey, aliases)]
+        if len(hits) == 1:
+            self._report_once("NAME_SIX_CHAR_FALLBACK", key,
+                              f"no parameter {pkey}; using {hits[0].key} (same first six "
+                              "characters)", pkey, hits[0].key)
+            return hits[0]
+        return None
 
     def find(self, key: str) -> Parameter | None:
         """Like :meth:`get` with aliases, but ``None`` when absent (used by the layout)."""
-        # the exact names first, as get() tries them, without its exception for a miss
-        # (the layout asks for a dozen names, several absent in most files)
+        # get()'s steps without its exception for a miss (the layout asks for a dozen
+        # names, several absent in most files)
         gname, sep, pname = key.partition(":")
-        grp = self._groups.get(gname.upper().rstrip(" ")) if sep else None
-        if grp is not None:
-            p = grp.parameters.get(pname.upper().rstrip(" "))
-            if p is not None:
-                return p
-        if self.sink.strict:
-            return None      # strict mode has no fallback: get() would raise
-        try:
-            return self.get(key, aliases=True)
-        except ParameterNotFound:
+        if not sep:
             return None
+        grp = self._group_or_none(gname, True)
+        return None if grp is None else self._param_or_none(grp, key, pname, True)
 
     def continued(self, key: str) -> list[Parameter]:
         """``NAME``, ``NAME2``, ``NAME3`` ... of a group in numeric order (C3D-FORMAT.md 8.1)."""
