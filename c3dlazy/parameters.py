@@ -196,7 +196,7 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
             bad("RECORD_INVALID", f"name length {n} / group id {g} is -128", pos, raw=(n, g))
             reason = "invalid record"
             break
-        nlen = abs(n)
+        nlen = n if n > 0 else -n      # abs() without the call (this is the hot loop)
         name_end = pos + 2 + nlen
         if name_end + 2 > hard:
             bad("RECORD_INVALID",
@@ -317,7 +317,8 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
 
         records.append(RecordRef(kind, pos, name, gid, locked, typ, dims, data_off,
                                  data_end - data_off, desc_off, desc_size))
-        last_end = max(data_end, desc_off + desc_size)
+        desc_end = desc_off + desc_size
+        last_end = desc_end if desc_end > data_end else data_end
         if next_pos is None:
             reason = "offset 0"
             break
