@@ -281,6 +281,26 @@ def _boom(exc):
     return f
 
 
+def test_nested_guards_ignore_float_errors_and_restore_the_callers() -> None:
+    """Inside any guard (nested ones keep the outer error state) a hostile real cannot
+    trap; the caller's np.errstate(all="raise") is back once the outermost guard exits,
+    also when a nested guard converts an exception."""
+    import c3dlazy
+    from c3dlazy.errors import guard
+    big = np.float32(3e38)
+    with np.errstate(all="raise"):
+        with guard("outer"):
+            with guard("inner"):
+                assert np.isinf(big * big)
+            assert np.isinf(big * big)
+            with pytest.raises(c3dlazy.C3DError) as info, guard("inner"):
+                raise ValueError("bug")
+            assert info.value.code == "INTERNAL" and "inner" in str(info.value)
+            assert np.isinf(big * big)
+        with pytest.raises(FloatingPointError):
+            big * big
+
+
 @pytest.mark.parametrize("exc, code", [(ValueError("x"), "INTERNAL"), (IndexError("x"), "INTERNAL"),
                                        (AttributeError("x"), "INTERNAL"),
                                        (MemoryError(), "LIMIT_RESOURCES")])

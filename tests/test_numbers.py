@@ -8,7 +8,7 @@ import struct
 import numpy as np
 import pytest
 
-from c3dlazy.numbers import DEC, INTEL, MIPS, ieee_to_vax, vax_to_ieee
+from c3dlazy.numbers import DEC, INTEL, MIPS, ieee_to_vax, vax_real, vax_to_ieee
 
 
 def vax_reference(pattern: int) -> float:
@@ -65,3 +65,39 @@ def test_vax_shapes_and_round_trip() -> None:
     # IEEE subnormals >= 2**-128 are VAX exponents 1-2 and survive exactly
     tiny = np.float32([2.0 ** -128, 3 * 2.0 ** -129, -(2.0 ** -127)])
     np.testing.assert_array_equal(vax_to_ieee(ieee_to_vax(tiny))[0], tiny)
+
+
+def _patterns(seed: int, n: int) -> np.ndarray:
+    """Random VAX F patterns (as stored, little-endian ``<u4``) with every exponent class."""
+    rng = np.random.default_rng(seed)
+    pats = rng.integers(0, 2 ** 32, n, dtype=np.uint64).astype(np.uint32)
+    for k, e in enumerate((0, 1, 2, 3, 254, 255)):
+        sel = slice(k, None, 7)
+        u = (pats[sel] & np.uint32(0x807FFFFF)) | np.uint32(e << 23)
+        pats[sel] = ((u << np.uint32(16)) | (u >> np.uint32(16))).astype(np.uint32)
+    pats[::31] = 0
+    return pats
+
+
+@pytest.mark.parametrize("count", [1, 2, 5, 16])
+def test_few_vax_reals_match_the_definition(count: int) -> None:
+    """DEC.reals of a few values (header reals, scalar parameters) takes an integer path of
+    its own: every value, the reserved-operand count, dtype and writability as 4.2 says."""
+    pats = _patterns(count, 4000 * count)
+    for lo in range(0, pats.size, count):
+        chunk = pats[lo:lo + count]
+        got, reserved = DEC.reals(chunk.tobytes())
+        want = np.array([vax_reference(int(p)) for p in chunk]).astype(np.float32)
+        np.testing.assert_array_equal(_bits(got), _bits(want))
+        assert reserved == int(np.isnan(want).sum())
+        assert got.dtype == np.float32 and got.shape == (count,) and got.flags.writeable
+
+
+def test_vax_real_matches_the_definition() -> None:
+    pats = _patterns(9, 20000)
+    raw = pats.tobytes()
+    for i, p in enumerate(pats):
+        got, reserved = vax_real(raw, 4 * i)
+        want = float(np.float32(vax_reference(int(p))))
+        assert (math.isnan(got) and math.isnan(want)) or got == want, hex(int(p))
+        assert reserved == math.isnan(want)
