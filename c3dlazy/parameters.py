@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import math
 import re
+import struct
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -57,9 +58,12 @@ class ParameterNotFound(C3DError, KeyError):
         return Exception.__str__(self)
 
 
-@dataclass(frozen=True, slots=True)
-class RecordRef:
-    """Where one record lies in the file; nothing decoded but its fixed fields."""
+class RecordRef(NamedTuple):
+    """Where one record lies in the file; nothing decoded but its fixed fields.
+
+    Immutable, compared and hashed by its fields. A named tuple rather than a frozen
+    dataclass: the walk builds one per record of every open, at a third of the cost.
+    """
 
     kind: str               # "group" | "parameter"
     offset: int             # file offset of the record's first byte
@@ -97,12 +101,36 @@ def _int8(b: int) -> int:
     return b - 256 if b >= 128 else b
 
 
+# the name checks run once per record of every open: one regex call each, not a generator
+_PRINTABLE = re.compile(rb"[\x20-\x7e]*").fullmatch
+_CONTROL = re.compile(rb"[\x00-\x1f\x7f]").search
+#: the two signed bytes that open every record (name length, group id), and a
+#: parameter's type code (signed) and dimension count (unsigned)
+_PAIR = struct.Struct("bb").unpack_from
+_TYPE_ND = struct.Struct("bB").unpack_from
+#: 3.10 on the raw name (Latin-1 maps each byte to the same code point, so this is the
+#: character rule on the decoded name, blanks stripped)
+_NAME_OK = re.compile(rb"[A-Za-z][A-Za-z0-9_]*").fullmatch
+#: the same rule over all names at once, one per line, blanks allowed before the newline
+_NAMES_OK = re.compile(rb"(?:[A-Za-z][A-Za-z0-9_]* *\n)*").fullmatch
+
+
+def _all_names_ok(records: list[RecordRef]) -> bool:
+    """Every name follows 3.10: one regex call for the common case of a clean section."""
+    joined = b"\n".join([r.name_raw for r in records])
+    # a newline inside a name (the walk never keeps one) would split it: per-name check
+    return joined.count(b"\n") == len(records) - 1 and _NAMES_OK(joined + b"\n") is not None
+
+
+_OFFSET = {"<": struct.Struct("<h").unpack_from, ">": struct.Struct(">h").unpack_from}
+
+
 def _printable(name: bytes | memoryview) -> bool:
-    return all(0x20 <= c < 0x7F for c in name)
+    return _PRINTABLE(name) is not None
 
 
 def _has_control(name: bytes | memoryview) -> bool:
-    return any(c < 0x20 or c == 0x7F for c in name)
+    return _CONTROL(name) is not None
 
 
 def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFormat,
@@ -113,7 +141,10 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
     ``section`` holds the file bytes ``[base, hard)``; ``base`` is the offset of
     the section header, records start at ``base + 4``.
     """
-    buf = section
+    # slices of bytes are bytes (a pushed section may arrive as a bytearray)
+    buf = section if type(section) is bytes else bytes(section)
+    _pair, _type_nd, offset_at = _PAIR, _TYPE_ND, _OFFSET[fmt.byteorder]
+    max_records, max_dims = limits.max_parameter_records, limits.max_dims
 
     def looks_like_record(p: int) -> bool:
         rel = p - base
@@ -146,7 +177,7 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
                     error=InvalidParameterError, offset=at)
 
     while True:
-        if len(records) >= limits.max_parameter_records:
+        if len(records) >= max_records:
             sink.report("LIMIT_PARAMETER_RECORDS", f"byte {pos}",
                         f"more than {limits.max_parameter_records} parameter records",
                         raw=len(records), chosen="stop", severity=Severity.ERROR,
@@ -157,8 +188,7 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
             reason = "end of section"
             break
         rel = pos - base
-        n = _int8(buf[rel])
-        g = _int8(buf[rel + 1])
+        n, g = _pair(buf, rel)
         if n == 0 or g == 0:
             reason = "terminator"
             break
@@ -166,7 +196,7 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
             bad("RECORD_INVALID", f"name length {n} / group id {g} is -128", pos, raw=(n, g))
             reason = "invalid record"
             break
-        nlen = abs(n)
+        nlen = n if n > 0 else -n      # abs() without the call (this is the hot loop)
         name_end = pos + 2 + nlen
         if name_end + 2 > hard:
             bad("RECORD_INVALID",
@@ -174,14 +204,14 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
                 pos, raw=nlen, trunc=True)
             reason = "cut record"
             break
-        name = bytes(buf[rel + 2:rel + 2 + nlen])
-        if _has_control(name):
+        name = buf[rel + 2:rel + 2 + nlen]
+        if _CONTROL(name) is not None:
             bad("RECORD_INVALID", f"record name {name!r} holds control bytes (not a record)", pos,
                 raw=name)
             reason = "invalid record"
             break
         off_pos = name_end
-        off = fmt.i16(buf, off_pos - base)
+        (off,) = offset_at(buf, off_pos - base)
         body = off_pos + 2
         locked = n < 0
         dims: tuple[int, ...]
@@ -202,14 +232,13 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
                     "parameter type and dimension count run past the section", pos, trunc=True)
                 reason = "cut record"
                 break
-            typ = _int8(buf[body - base])
-            nd = buf[body + 1 - base]
+            typ, nd = _type_nd(buf, body - base)
             if typ not in _TYPE_SIZES:
                 bad("RECORD_INVALID", f"parameter {name!r}: type code {typ} is not -1, 1, 2 or 4",
                     pos, raw=typ)
                 reason = "invalid record"
                 break
-            if nd > limits.max_dims:
+            if nd > max_dims:
                 bad("RECORD_INVALID",
                     f"parameter {name!r}: {nd} dimensions (limit {limits.max_dims})", pos, raw=nd)
                 reason = "invalid record"
@@ -288,7 +317,8 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
 
         records.append(RecordRef(kind, pos, name, gid, locked, typ, dims, data_off,
                                  data_end - data_off, desc_off, desc_size))
-        last_end = max(data_end, desc_off + desc_size)
+        desc_end = desc_off + desc_size
+        last_end = desc_end if desc_end > data_end else data_end
         if next_pos is None:
             reason = "offset 0"
             break
@@ -325,15 +355,21 @@ class Parameter:
     0 dimensions) or a numpy array of shape ``dims`` in Fortran order.
     """
 
-    __slots__ = ("_decoded", "_description", "_index", "_ref", "_value", "group")
+    __slots__ = ("_decoded", "_description", "_flat", "_index", "_key", "_ref", "_value",
+                 "group")
 
-    def __init__(self, group: str, ref: RecordRef, index: ParameterIndex) -> None:
+    def __init__(self, group: str, ref: RecordRef, index: ParameterIndex,
+                 key: str | None = None) -> None:
         self.group = group
         self._ref = ref
         self._index = index
         self._decoded = False
         self._value: Any = None
         self._description: str | None = None
+        self._flat: np.ndarray | None = None
+        # ``GROUP:NAME``, fixed at link time (which computes it anyway): every diagnostic
+        # and look-up of the layout names it
+        self._key = key or f"{group.upper()}:{ref.key}"
 
     # -- fixed fields --------------------------------------------------------
     @property
@@ -342,7 +378,7 @@ class Parameter:
 
     @property
     def key(self) -> str:
-        return f"{self.group.upper()}:{self._ref.key}"
+        return self._key
 
     @property
     def type(self) -> str:
@@ -396,7 +432,7 @@ class Parameter:
     @property
     def value(self) -> Any:
         if not self._decoded:
-            with guard(f"decoding {self.key}"):
+            with guard(f"decoding {self._key}"):
                 self._value = self._decode()
             self._decoded = True
         return self._value
@@ -419,14 +455,24 @@ class Parameter:
                 raw=list(ref.dims), chosen="empty", severity=Severity.ERROR,
                 error=InvalidParameterError, offset=ref.data_offset)
             return [] if ref.type == -1 else np.zeros(0, dtype=_EMPTY_DTYPES[ref.type])
-        raw = self.raw
+        raw = self._index._bytes(ref.data_offset, ref.data_size)     # self.raw
         if ref.type == -1:
             strings = self._strings_from(raw)
             return strings[0] if len(ref.dims) <= 1 else strings
-        arr = self._numeric_from(raw)
         if not ref.dims:
-            return arr[0]
-        return arr.reshape(ref.dims, order="F")
+            return self._scalar_from(raw)
+        return self._numeric_from(raw).reshape(ref.dims, order="F")
+
+    def _scalar_from(self, raw: bytes) -> Any:
+        """One stored number as the numpy scalar ``_numeric_from(raw)[0]`` is, without the
+        intermediate array's copy: indexing a stored int or IEEE real already gives a
+        native scalar of the same bits (the layout decodes a dozen scalars per open)."""
+        fmt = self._index.fmt
+        t = self._ref.type
+        if t == 4 and fmt.vax:
+            return self._numeric_from(raw)[0]
+        return np.frombuffer(raw, dtype=np.int8 if t == 1 else fmt.int16 if t == 2
+                             else fmt.float32)[0]
 
     def _numeric_from(self, raw: bytes) -> np.ndarray:
         fmt = self._index.fmt
@@ -478,6 +524,17 @@ class Parameter:
         if self._ref.type == -1:
             return np.zeros(0)
         return np.asarray(self.value).reshape(-1, order="F")
+
+    def _numbers(self) -> np.ndarray:
+        """:meth:`flat`, made once: the reader's own read-only look at a numeric value (the
+        layout reads a count or rate several times; each ``flat()`` is a new array)."""
+        if self._flat is None:
+            if self._ref.type == -1:
+                return self.flat()
+            v = self.value      # flat()'s array, without its asarray for an array value
+            self._flat = v.reshape(-1, order="F") if isinstance(v, np.ndarray) else \
+                np.asarray(v).reshape(-1, order="F")
+        return self._flat
 
     def __repr__(self) -> str:
         dims = "x".join(map(str, self.dims)) if self.dims else "scalar"
@@ -632,10 +689,24 @@ class ParameterIndex:
         return self._bytes(ref.desc_offset, ref.desc_size)
 
     def _link(self) -> None:
+        records = self.walk.records
+        groups = [r for r in records if r.kind == "group"]
+        params = [r for r in records if r.kind == "parameter"]
+        by_id = self._link_groups(groups)
+        self._link_params(params, by_id, {gid: g.key for gid, g in by_id.items()})
+        # 3.10: A-Z 0-9 _, not starting with a digit or _ (lower case is tolerated). Others are
+        # accepted: strict with a warning, lenient with INFO (9.2 #8, 9.3).
+        odd = [] if _all_names_ok(records) else \
+            [r.name for r in records if _NAME_OK(r.name_raw.rstrip(b" ")) is None]
+        if odd:
+            self.sink.report("NAME_CHARSET", "parameter section",
+                             f"{len(odd)} names use characters outside A-Z 0-9 _ (e.g. "
+                             f"{odd[0]!r}); accepted", raw=odd[:10], chosen="accepted",
+                             severity=Severity.WARN if self.sink.strict else Severity.INFO)
+
+    def _link_groups(self, groups: list[RecordRef]) -> dict[int, Group]:
         by_id: dict[int, Group] = {}
-        for ref in self.walk.records:
-            if ref.kind != "group":
-                continue
+        for ref in groups:
             name = ref.name.rstrip(" ")
             if ref.group_id in by_id:
                 self.sink.report("DUPLICATE_GROUP", f"group id {ref.group_id}",
@@ -655,43 +726,45 @@ class ParameterIndex:
                 grp = Group(name, ref.group_id, ref.locked, ref, self)
                 self._groups[key] = grp
             by_id[ref.group_id] = grp
-        for ref in self.walk.records:
-            if ref.kind != "parameter":
-                continue
-            found = by_id.get(ref.group_id)
-            if found is not None:
-                grp = found
-            else:
-                synth = f"__GROUP_{ref.group_id}__"
-                grp = Group(synth, ref.group_id, False, None, self, synthetic=True)
-                by_id[ref.group_id] = grp
-                self._groups[synth] = grp
-                self.sink.report("ORPHAN_PARAM", f"group id {ref.group_id}",
-                                 f"parameters use group id {ref.group_id}, which no group record "
-                                 f"defines; kept in {synth}", raw=ref.group_id, chosen=synth,
-                                 offset=ref.offset)
-            p = Parameter(grp.name, ref, self)
-            pkey = ref.key
-            if pkey in grp.parameters:
-                old = grp.parameters[pkey]
-                self.duplicates.append(old)
-                self.sink.report("DUPLICATE_PARAM", p.key,
-                                 f"{p.key} appears again at byte {ref.offset}; the last one wins "
-                                 f"(earlier at byte {old.offset} kept in .duplicates)",
-                                 raw=old.offset, chosen=ref.offset,
-                                 severity=Severity.WARN if self.sink.strict else Severity.INFO,
-                                 offset=ref.offset)
-            grp.parameters[pkey] = p
-            self._params[f"{grp.key}:{pkey}"] = p
-        # 3.10: A-Z 0-9 _, not starting with a digit or _ (lower case is tolerated). Others are
-        # accepted: strict with a warning, lenient with INFO (9.2 #8, 9.3).
-        odd = [r.name for r in self.walk.records
-               if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", r.name.rstrip(" "))]
-        if odd:
-            self.sink.report("NAME_CHARSET", "parameter section",
-                             f"{len(odd)} names use characters outside A-Z 0-9 _ (e.g. "
-                             f"{odd[0]!r}); accepted", raw=odd[:10], chosen="accepted",
-                             severity=Severity.WARN if self.sink.strict else Severity.INFO)
+        return by_id
+
+    def _orphan_group(self, ref: RecordRef) -> Group:
+        synth = f"__GROUP_{ref.group_id}__"
+        grp = Group(synth, ref.group_id, False, None, self, synthetic=True)
+        self._groups[synth] = grp
+        self.sink.report("ORPHAN_PARAM", f"group id {ref.group_id}",
+                         f"parameters use group id {ref.group_id}, which no group record "
+                         f"defines; kept in {synth}", raw=ref.group_id, chosen=synth,
+                         offset=ref.offset)
+        return grp
+
+    def _link_params(self, params: list[RecordRef], by_id: dict[int, Group],
+                     gkeys: dict[int, str]) -> None:
+        # per parameter only dict look-ups and one key string: this runs for every record
+        all_params = self._params
+        for ref in params:
+            gid = ref.group_id
+            grp = by_id.get(gid)
+            if grp is None:
+                grp = by_id[gid] = self._orphan_group(ref)
+                gkeys[gid] = grp.key
+            pkey = ref.name_raw.decode("latin-1").rstrip(" ").upper()     # ref.key
+            full = f"{gkeys[gid]}:{pkey}"
+            p = Parameter(grp.name, ref, self, full)
+            members = grp.parameters
+            if pkey in members:
+                self._duplicate(members[pkey], p)
+            members[pkey] = p
+            all_params[full] = p
+
+    def _duplicate(self, old: Parameter, p: Parameter) -> None:
+        self.duplicates.append(old)
+        self.sink.report("DUPLICATE_PARAM", p.key,
+                         f"{p.key} appears again at byte {p.offset}; the last one wins "
+                         f"(earlier at byte {old.offset} kept in .duplicates)",
+                         raw=old.offset, chosen=p.offset,
+                         severity=Severity.WARN if self.sink.strict else Severity.INFO,
+                         offset=p.offset)
 
     # -- look-ups -------------------------------------------------------------
     def _report_once(self, code: str, where: str, message: str, raw: Any, chosen: Any) -> None:
@@ -710,24 +783,29 @@ class ParameterIndex:
         return not prefix_only or candidate.startswith(wanted) or wanted.startswith(candidate)
 
     def group(self, name: str, *, aliases: bool = False) -> Group:
+        grp = self._group_or_none(name, aliases)
+        if grp is None:
+            raise ParameterNotFound(f"no group {name!r}", code="PARAM_NOT_FOUND", where=name)
+        return grp
+
+    def _group_or_none(self, name: str, aliases: bool) -> Group | None:
         key = name.upper().rstrip(" ")
         grp = self._groups.get(key)
-        if grp is not None:
+        if grp is not None or self.sink.strict:
             return grp
-        if not self.sink.strict:
-            if aliases:
-                for alias, target in _ALIASES_GROUP.items():
-                    if target == key and alias in self._groups:
-                        self._report_once("NAME_ALIAS", name, f"group {alias} used as {key}",
-                                          alias, key)
-                        return self._groups[alias]
-            hits = [g for k, g in self._groups.items() if self._six_char(k, key, aliases)]
-            if len(hits) == 1:
-                self._report_once("NAME_SIX_CHAR_FALLBACK", name,
-                                  f"no group {key}; using {hits[0].name} (same first six "
-                                  "characters)", key, hits[0].name)
-                return hits[0]
-        raise ParameterNotFound(f"no group {name!r}", code="PARAM_NOT_FOUND", where=name)
+        if aliases:
+            for alias, target in _ALIASES_GROUP.items():
+                if target == key and alias in self._groups:
+                    self._report_once("NAME_ALIAS", name, f"group {alias} used as {key}",
+                                      alias, key)
+                    return self._groups[alias]
+        hits = [g for k, g in self._groups.items() if self._six_char(k, key, aliases)]
+        if len(hits) == 1:
+            self._report_once("NAME_SIX_CHAR_FALLBACK", name,
+                              f"no group {key}; using {hits[0].name} (same first six "
+                              "characters)", key, hits[0].name)
+            return hits[0]
+        return None
 
     def get(self, key: str, *, aliases: bool = False) -> Parameter:
         """Look up ``GROUP:PARAM`` (case-insensitive; lenient: six-character fallback).
@@ -740,32 +818,40 @@ class ParameterIndex:
         if not sep:
             raise ParameterNotFound(f"parameter keys are 'GROUP:PARAM', not {key!r}",
                                     code="PARAM_NOT_FOUND", where=key)
-        grp = self.group(gname, aliases=aliases)
+        p = self._param_or_none(self.group(gname, aliases=aliases), key, pname, aliases)
+        if p is None:
+            raise ParameterNotFound(f"no parameter {key!r}", code="PARAM_NOT_FOUND", where=key)
+        return p
+
+    def _param_or_none(self, grp: Group, key: str, pname: str, aliases: bool
+                       ) -> Parameter | None:
         pkey = pname.upper().rstrip(" ")
         p = grp.parameters.get(pkey)
-        if p is not None:
+        if p is not None or self.sink.strict:
             return p
-        if not self.sink.strict:
-            if aliases:
-                for (ag, alias), target in _ALIASES_PARAM.items():
-                    if ag == grp.key and target == pkey and alias in grp.parameters:
-                        self._report_once("NAME_ALIAS", key, f"{ag}:{alias} used as {ag}:{pkey}",
-                                          alias, pkey)
-                        return grp.parameters[alias]
-            hits = [q for k, q in grp.parameters.items() if self._six_char(k, pkey, aliases)]
-            if len(hits) == 1:
-                self._report_once("NAME_SIX_CHAR_FALLBACK", key,
-                                  f"no parameter {pkey}; using {hits[0].key} (same first six "
-                                  "characters)", pkey, hits[0].key)
-                return hits[0]
-        raise ParameterNotFound(f"no parameter {key!r}", code="PARAM_NOT_FOUND", where=key)
+        if aliases:
+            for (ag, alias), target in _ALIASES_PARAM.items():
+                if ag == grp.key and target == pkey and alias in grp.parameters:
+                    self._report_once("NAME_ALIAS", key, f"{ag}:{alias} used as {ag}:{pkey}",
+                                      alias, pkey)
+                    return grp.parameters[alias]
+        hits = [q for k, q in grp.parameters.items() if self._six_char(k, pkey, aliases)]
+        if len(hits) == 1:
+            self._report_once("NAME_SIX_CHAR_FALLBACK", key,
+                              f"no parameter {pkey}; using {hits[0].key} (same first six "
+                              "characters)", pkey, hits[0].key)
+            return hits[0]
+        return None
 
     def find(self, key: str) -> Parameter | None:
         """Like :meth:`get` with aliases, but ``None`` when absent (used by the layout)."""
-        try:
-            return self.get(key, aliases=True)
-        except ParameterNotFound:
+        # get()'s steps without its exception for a miss (the layout asks for a dozen
+        # names, several absent in most files)
+        gname, sep, pname = key.partition(":")
+        if not sep:
             return None
+        grp = self._group_or_none(gname, True)
+        return None if grp is None else self._param_or_none(grp, key, pname, True)
 
     def continued(self, key: str) -> list[Parameter]:
         """``NAME``, ``NAME2``, ``NAME3`` ... of a group in numeric order (C3D-FORMAT.md 8.1)."""
