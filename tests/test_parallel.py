@@ -13,11 +13,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import CORPUS, corpus_files, corpus_id
 
 import c3dlazy
 from c3dlazy import decode, parallel
-
-from conftest import CORPUS, corpus_files, corpus_id
 
 REGRESSIONS = sorted((Path(__file__).resolve().parent.parent / "fuzz" / "regressions").glob("*"))
 
