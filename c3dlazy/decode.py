@@ -158,6 +158,7 @@ class _RangeWork:
         self._w4 = np.empty((rows, points), np.int16 if storage == "int" else np.float32)
         self.words, self.w4 = self._words, self._w4
         self._words16: np.ndarray | None = None
+        self._records: np.ndarray | None = None
         self.stats = FlagStats() if count_flags else None
         self.reports: list[tuple] = []
 
@@ -167,6 +168,12 @@ class _RangeWork:
             self.w4 = self._w4[:rows]
             self.words = None if self._words is None else self._words[:rows]
         return self
+
+    def vax_records(self, rows: int) -> np.ndarray:
+        """A reused float32 (rows, P, 4) buffer for a block's converted VAX records."""
+        if self._records is None:
+            self._records = np.empty((*self._w4.shape, 4), np.float32)
+        return self._records[:rows]
 
     def int16_words(self, w4: np.ndarray) -> np.ndarray:
         """The block's real fourth words cast to int16 (truncated) in a reused buffer."""
@@ -311,17 +318,20 @@ class PointDecoder:
 
     def _real_coordinates(self, raw: np.ndarray, xyz: np.ndarray, scratch: _RangeWork
                           ) -> np.ndarray:
-        """Reals: X, Y, Z copied exactly once, straight into ``xyz``, converted in place;
-        returns the fourth words as native float32 (contiguous)."""
+        """Reals: X, Y, Z copied exactly once into ``xyz`` (IEEE: converted in place there;
+        VAX: converted before, in block scratch); returns the fourth words as native
+        float32 (contiguous)."""
         if self.layout.processor == "dec":
-            bits32 = xyz.view(np.uint32)
-            compact_xyz(raw, bits32)
-            _vals, reserved = vax_to_ieee(bits32, out=bits32)
-            _w4, r4 = vax_to_ieee(raw[..., 3], out=scratch.w4)
-            if reserved or r4:
+            # whole records converted into cache-resident scratch (one pass over
+            # contiguous words), then compacted from there like IEEE records
+            recs = scratch.vax_records(len(raw))
+            _vals, reserved = vax_to_ieee(raw, out=recs)
+            compact_xyz(recs, xyz)
+            np.copyto(scratch.w4, recs[..., 3])
+            if reserved:
                 scratch.once("DEC_RESERVED_OPERAND",
-                           f"{reserved + r4} VAX reserved operands in frame data read as NaN",
-                           reserved + r4, "nan")
+                             f"{reserved} VAX reserved operands in frame data read as NaN",
+                             reserved, "nan")
         else:
             compact_xyz(raw, xyz)
             if self.layout.processor == "mips":
