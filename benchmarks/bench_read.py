@@ -34,14 +34,16 @@ WINDOW = 100 if QUICK else 1000
 
 #: ratio to the baseline a task must stay under (regression guards; see the module doc)
 LIMITS = {
-    "read_all": {"intel-float": 0.95, "intel-int": 0.7, "mips-float": 1.1, "dec-float": 1.7,
-                 "dec-int": 0.7},
-    "window": {"intel-float": 1.3, "intel-int": 0.8, "mips-float": 1.4, "dec-float": 2.0,
+    # set from the quiet-machine run of 2026-12-18 (README, Performance) with ~1.5x room;
+    # the DEC baseline converts VAX reals since then (it read them as IEEE before)
+    "read_all": {"intel-float": 0.7, "intel-int": 0.4, "mips-float": 0.75, "dec-float": 0.7,
+                 "dec-int": 0.4},
+    "window": {"intel-float": 1.3, "intel-int": 0.8, "mips-float": 1.4, "dec-float": 1.3,
                "dec-int": 0.8},
-    "stream": {"intel-float": 1.2, "intel-int": 0.8, "mips-float": 1.3, "dec-float": 1.8,
+    "stream": {"intel-float": 1.1, "intel-int": 0.7, "mips-float": 1.1, "dec-float": 1.0,
                "dec-int": 0.8},
-    "into": {"intel-float": 0.9, "intel-int": 0.6, "mips-float": 0.9, "dec-float": 1.9,
-             "dec-int": 0.6},
+    "into": {"intel-float": 0.7, "intel-int": 0.4, "mips-float": 0.8, "dec-float": 0.6,
+             "dec-int": 0.4},
     "select_points": 0.2,     # points[:, [3, 7]] over a whole points read
     "select_analog": 1.0,     # analogs[:, 0] over a whole analogs read (same cache lines)
     # open + close over compare.baseline_open (block 1, the parameter section, one walk of
