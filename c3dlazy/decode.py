@@ -525,7 +525,10 @@ def decode_analogs(layout: FrameLayout, records: np.ndarray, cal: AnalogCalibrat
                 np.multiply(line, fac_t[:line.size], out=line)
         return found
 
-    reserved = sum(parallel.run_parts(work, parallel.split(n, 4 * cols * S, align=step)))
+    # split by the bytes the frames hold, not those returned: one channel of many still
+    # reads every cache line of the analog block
+    frame_bytes = max(4 * cols, raw.shape[2] * raw.itemsize) * S
+    reserved = sum(parallel.run_parts(work, parallel.split(n, frame_bytes, align=step)))
     if reserved and sink is not None:
         sink.report("DEC_RESERVED_OPERAND", "analog data",
                     f"{reserved} VAX reserved operands in analog data read as NaN",
