@@ -130,6 +130,28 @@ def test_a_failing_part_raises_after_every_part_finished():
     assert sorted(finished) == [0, 2]
 
 
+def test_reads_decode_in_the_calling_thread_when_no_thread_can_start(monkeypatch, tmp_path,
+                                                                     threads):
+    """An address-space limit (``validate --max-memory``) can make thread starts fail:
+    the parts then run in the calling thread, with the same result."""
+    path = tmp_path / "f.c3d"
+    rng = np.random.default_rng(1)
+    pts = rng.uniform(-100, 100, (3000, 6, 3)).astype(np.float32)
+    pts[rng.random((3000, 6)) < 0.1] = np.nan
+    c3dlazy.write(path, points=pts, point_rate=100.0)
+    threads(1)
+    expected = _everything(path, "strict")
+    monkeypatch.setattr(parallel, "_workers", None)       # no worker started yet
+
+    def refuse(self):
+        raise RuntimeError("can't start new thread")
+
+    monkeypatch.setattr(threading.Thread, "start", refuse)
+    threads(4)
+    _assert_same(expected, _everything(path, "strict"))
+    np.testing.assert_array_equal(np.asarray(c3dlazy.open(path).points), pts)
+
+
 def test_parts_follow_the_callers_floating_point_error_state():
     def work(lo: int, hi: int) -> None:
         np.float32(1e30) * np.float32(1e30)   # overflow
