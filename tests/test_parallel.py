@@ -200,3 +200,26 @@ def test_thread_setting_is_checked(monkeypatch):
     parallel.set_decode_threads(2)
     assert parallel.decode_threads() == 2       # the call wins over the environment
     parallel.set_decode_threads(None)
+
+
+def test_mutants_decode_the_same_in_many_threads(threads):
+    """300 mutation chains of the fuzz seeds (both modes): a split decode equals one thread,
+    values, diagnostics, verdict and error alike."""
+    import random
+
+    from fuzz import mutate, seeds
+    bases = seeds.generated()
+    names = sorted(bases)
+    rng = random.Random(14)
+    with_points = 0
+    for i in range(300):
+        data = bases[names[i % len(names)]]
+        for _ in range(rng.randint(1, 3)):
+            data, _ = mutate.mutate(data, rng)
+        mode = "strict" if i % 2 else "lenient"
+        threads(1)
+        one = _everything(data, mode)
+        threads(4)
+        _assert_same(one, _everything(data, mode))
+        with_points += one[0] != "error" and one[0][0].size > 0
+    assert with_points >= 100, with_points       # most mutants still decode frames
