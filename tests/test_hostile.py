@@ -241,10 +241,12 @@ def test_time_is_linear_in_the_parameter_section(kind: str) -> None:
     def best(nbytes: int) -> float:
         data = seeds.raw_c3d(_section(kind, nbytes), points=0, last=0)
         times = []
-        for _ in range(5):           # best of 5: a loaded machine inflates single runs
-            t0 = time.perf_counter()
+        # CPU time of this thread, best of 5: the work done, not the machine's load (a
+        # shared machine stretches wall time of single runs several-fold)
+        for _ in range(5):
+            t0 = time.thread_time()
             run("linear time", data)
-            times.append(time.perf_counter() - t0)
+            times.append(time.thread_time() - t0)
         return min(times)
     small, large = best(16 * 1024), best(127 * 1024)
     assert large < 5.0, f"{kind}: {large:.2f} s for 127 KB"
