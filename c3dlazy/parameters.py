@@ -15,9 +15,9 @@ from __future__ import annotations
 import math
 import re
 import struct
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 
@@ -32,6 +32,8 @@ from .errors import (
 from .header import BLOCK
 from .limits import Limits
 from .numbers import NumberFormat
+
+_T = TypeVar("_T")
 
 __all__ = [
     "TYPE_NAMES",
@@ -790,20 +792,34 @@ class ParameterIndex:
 
     def _group_or_none(self, name: str, aliases: bool) -> Group | None:
         key = name.upper().rstrip(" ")
-        grp = self._groups.get(key)
-        if grp is not None or self.sink.strict:
-            return grp
-        if aliases:
+
+        def alias() -> tuple[str, str] | None:
             for alias, target in _ALIASES_GROUP.items():
                 if target == key and alias in self._groups:
-                    self._report_once("NAME_ALIAS", name, f"group {alias} used as {key}",
-                                      alias, key)
-                    return self._groups[alias]
-        hits = [g for k, g in self._groups.items() if self._six_char(k, key, aliases)]
+                    return alias, f"group {alias} used as {key}"
+            return None
+
+        return self._match(self._groups, key, name, aliases, alias, "group",
+                           lambda g: g.name)
+
+    def _match(self, table: dict[str, _T], key: str, where: str, aliases: bool,
+               alias: Callable[[], tuple[str, str] | None], what: str,
+               shown: Callable[[_T], str]) -> _T | None:
+        """``table[key]``; lenient mode also takes a known misspelling (``aliases``) or
+        the one entry with the same first six characters, and reports which it took."""
+        hit = table.get(key)
+        if hit is not None or self.sink.strict:
+            return hit
+        found = alias() if aliases else None
+        if found is not None:
+            name, message = found
+            self._report_once("NAME_ALIAS", where, message, name, key)
+            return table[name]
+        hits = [v for k, v in table.items() if self._six_char(k, key, aliases)]
         if len(hits) == 1:
-            self._report_once("NAME_SIX_CHAR_FALLBACK", name,
-                              f"no group {key}; using {hits[0].name} (same first six "
-                              "characters)", key, hits[0].name)
+            self._report_once("NAME_SIX_CHAR_FALLBACK", where,
+                              f"no {what} {key}; using {shown(hits[0])} (same first six "
+                              "characters)", key, shown(hits[0]))
             return hits[0]
         return None
 
@@ -826,22 +842,15 @@ class ParameterIndex:
     def _param_or_none(self, grp: Group, key: str, pname: str, aliases: bool
                        ) -> Parameter | None:
         pkey = pname.upper().rstrip(" ")
-        p = grp.parameters.get(pkey)
-        if p is not None or self.sink.strict:
-            return p
-        if aliases:
-            for (ag, alias), target in _ALIASES_PARAM.items():
-                if ag == grp.key and target == pkey and alias in grp.parameters:
-                    self._report_once("NAME_ALIAS", key, f"{ag}:{alias} used as {ag}:{pkey}",
-                                      alias, pkey)
-                    return grp.parameters[alias]
-        hits = [q for k, q in grp.parameters.items() if self._six_char(k, pkey, aliases)]
-        if len(hits) == 1:
-            self._report_once("NAME_SIX_CHAR_FALLBACK", key,
-                              f"no parameter {pkey}; using {hits[0].key} (same first six "
-                              "characters)", pkey, hits[0].key)
-            return hits[0]
-        return None
+
+        def alias() -> tuple[str, str] | None:
+            for (ag, name), target in _ALIASES_PARAM.items():
+                if ag == grp.key and target == pkey and name in grp.parameters:
+                    return name, f"{ag}:{name} used as {ag}:{pkey}"
+            return None
+
+        return self._match(grp.parameters, pkey, key, aliases, alias, "parameter",
+                           lambda q: q.key)
 
     def find(self, key: str) -> Parameter | None:
         """Like :meth:`get` with aliases, but ``None`` when absent (used by the layout)."""
