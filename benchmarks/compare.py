@@ -363,14 +363,26 @@ def report(kind: str, path: Path, repeat: int, peers: list[str], fresh_repeat: i
     return r
 
 
-def print_processor_ratios(results: dict[str, dict[str, float]]) -> None:
-    """Issue 14: a DEC file within 1.5x of the Intel file of the same layout (read all)."""
+def print_processor_ratios(paths: dict[str, Path], repeat: int) -> None:
+    """Issue 14: a DEC file within 1.5x of the Intel file of the same layout (read all).
+
+    The files' read-all times are measured interleaved, in rounds (their ratio is taken
+    within one round: a shared machine's load changes between the per-file reports)."""
+    files = {k: c3dlazy.open(p) for k, p in paths.items()}
+    try:
+        fns = [lambda f=f: (np.asarray(f.points), np.asarray(f.analogs))
+               for f in files.values()]
+        rounds = [dict(zip(files, best(fns, repeat), strict=True)) for _ in range(3)]
+    finally:
+        for f in files.values():
+            f.close()
     for storage in ("float", "int"):
         for proc in ("dec", "mips"):
-            a, b = results.get(f"{proc}-{storage}"), results.get(f"intel-{storage}")
-            if a and b:
-                print(f"  {proc} {storage} read all / intel {storage} read all (c3dlazy times) "
-                      f"{a['read_all_s'] / b['read_all_s']:.2f}")
+            a, b = f"{proc}-{storage}", f"intel-{storage}"
+            if a in files and b in files:
+                got = " / ".join(f"{t[a] / t[b]:.2f}" for t in rounds)
+                print(f"  {proc} {storage} read all / intel {storage} read all (c3dlazy, "
+                      f"interleaved, 3 rounds): {got}")
 
 
 def main() -> None:
@@ -390,24 +402,24 @@ def main() -> None:
     print(f"c3dlazy {c3dlazy.__version__ if hasattr(c3dlazy, '__version__') else ''} "
           f"numpy {np.__version__}, {os.cpu_count()} cpus; files in {folder}; "
           f"best of {args.repeat}, interleaved; ratios = tool / plain numpy (lower is better)")
-    results: dict[str, dict[str, float]] = {}
-    for kind in args.kinds.split(","):
-        frames = args.frames
-        if args.mb:
-            word = 4 if kind.endswith("float") else 2
-            frames = max(1, int(args.mb * 1e6) // ((4 * args.points + 160) * word))
-        path = folder / f"{kind}-{frames}x{args.points}.c3d"
-        if not path.exists():
-            make_file(path, kind, frames=frames, points=args.points)
-        try:
-            results[kind] = report(kind, path, args.repeat, peers, args.fresh_repeat)
-        finally:
-            if not args.dir:
-                os.unlink(path)
-    print()
-    print_processor_ratios(results)
-    if not args.dir:
-        os.rmdir(folder)
+    paths: dict[str, Path] = {}
+    try:
+        for kind in args.kinds.split(","):
+            frames = args.frames
+            if args.mb:
+                word = 4 if kind.endswith("float") else 2
+                frames = max(1, int(args.mb * 1e6) // ((4 * args.points + 160) * word))
+            paths[kind] = path = folder / f"{kind}-{frames}x{args.points}.c3d"
+            if not path.exists():
+                make_file(path, kind, frames=frames, points=args.points)
+            report(kind, path, args.repeat, peers, args.fresh_repeat)
+        print()
+        print_processor_ratios(paths, args.repeat)
+    finally:
+        if not args.dir:
+            for path in paths.values():
+                path.unlink(missing_ok=True)
+            os.rmdir(folder)
 
 
 if __name__ == "__main__":
