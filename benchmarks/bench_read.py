@@ -26,7 +26,7 @@ import c3dlazy
 
 pytest.importorskip("pytest_benchmark")
 
-KINDS = ["intel-float", "intel-int", "mips-float", "dec-float", "dec-int"]
+KINDS = ["intel-float", "intel-int", "mips-float", "mips-int", "dec-float", "dec-int"]
 QUICK = bool(os.environ.get("C3DLAZY_BENCH_QUICK"))
 #: CI's quick mode: small files, one round; otherwise the issue-14 shape (30000 x 160)
 FRAMES = 600 if QUICK else 30000
@@ -36,22 +36,22 @@ WINDOW = 100 if QUICK else 1000
 LIMITS = {
     # set from the quiet-machine run of 2026-12-18 (README, Performance) with ~1.5x room;
     # the DEC baseline converts VAX reals since then (it read them as IEEE before)
-    "read_all": {"intel-float": 0.7, "intel-int": 0.4, "mips-float": 0.75, "dec-float": 0.7,
-                 "dec-int": 0.4},
-    "window": {"intel-float": 1.3, "intel-int": 0.8, "mips-float": 1.4, "dec-float": 1.3,
-               "dec-int": 0.8},
-    "stream": {"intel-float": 1.1, "intel-int": 0.7, "mips-float": 1.1, "dec-float": 1.0,
-               "dec-int": 0.8},
-    "into": {"intel-float": 0.7, "intel-int": 0.4, "mips-float": 0.8, "dec-float": 0.6,
-             "dec-int": 0.4},
+    "read_all": {"intel-float": 0.7, "intel-int": 0.4, "mips-float": 0.75, "mips-int": 0.45,
+                 "dec-float": 0.7, "dec-int": 0.4},
+    "window": {"intel-float": 1.3, "intel-int": 0.8, "mips-float": 1.4, "mips-int": 0.8,
+               "dec-float": 1.3, "dec-int": 0.8},
+    "stream": {"intel-float": 1.1, "intel-int": 0.7, "mips-float": 1.1, "mips-int": 0.8,
+               "dec-float": 1.0, "dec-int": 0.8},
+    "into": {"intel-float": 0.7, "intel-int": 0.4, "mips-float": 0.8, "mips-int": 0.45,
+             "dec-float": 0.6, "dec-int": 0.4},
     "select_points": 0.2,     # points[:, [3, 7]] over a whole points read
     "select_analog": 1.0,     # analogs[:, 0] over a whole analogs read (same cache lines)
     # open + close over compare.baseline_open (block 1, the parameter section, one walk of
     # the record names); 5.2-6.0x measured after the open profile (README), 7.8-10.4x before
-    "open": {"intel-float": 7.0, "intel-int": 7.0, "mips-float": 7.0, "dec-float": 7.5,
-             "dec-int": 7.5},
+    "open": {"intel-float": 7.0, "intel-int": 7.0, "mips-float": 7.0, "mips-int": 7.0,
+             "dec-float": 7.5, "dec-int": 7.5},
 }
-TARGETS = {"read_all": {"intel-float": 0.5, "intel-int": 0.5, "mips-float": 0.7},
+TARGETS = {"read_all": {"intel-float": 0.5, "intel-int": 0.5, "mips-float": 0.7, "mips-int": 0.7},
            "window": 1.0, "stream": 0.8, "open": 2.0}
 
 

@@ -40,7 +40,7 @@ sys.path.insert(0, str(REPO))   # this checkout's c3dlazy, also when run as a sc
 import c3dlazy  # noqa: E402
 from c3dlazy import parallel  # noqa: E402
 
-KINDS = ("intel-float", "intel-int", "mips-float", "dec-float", "dec-int")
+KINDS = ("intel-float", "intel-int", "mips-float", "mips-int", "dec-float", "dec-int")
 PEERS = ("ezc3d", "c3d", "sqzc3d")
 WINDOW = 1000
 
