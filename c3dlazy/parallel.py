@@ -23,8 +23,7 @@ import os
 import queue
 import threading
 from collections.abc import Callable, Sequence
-from concurrent.futures import Future
-from typing import TypeVar
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 
@@ -90,7 +89,7 @@ class _Workers:
     only means fewer workers: its parts then run in the calling thread."""
 
     def __init__(self) -> None:
-        self._jobs: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()
+        self._jobs: queue.SimpleQueue[Callable[[], object]] = queue.SimpleQueue()
         self._threads: list[threading.Thread] = []
         self._lock = threading.Lock()
 
@@ -106,7 +105,7 @@ class _Workers:
                 self._threads.append(t)
             return len(self._threads)
 
-    def hand_over(self, job: Callable[[], None]) -> None:
+    def hand_over(self, job: Callable[[], object]) -> None:
         self._jobs.put(job)
 
     def _serve(self) -> None:
@@ -134,45 +133,58 @@ if hasattr(os, "register_at_fork"):
     os.register_at_fork(after_in_child=_forget_workers)
 
 
+class _Part(Generic[T]):
+    """One range of a read: run once, by whichever thread claims it first (a worker, or
+    the caller when no worker has started it yet)."""
+
+    def __init__(self, work: Callable[[int, int], T], lo: int, hi: int,
+                 err: Any) -> None:
+        self._work, self._lo, self._hi, self._err = work, lo, hi, err
+        self._claim = threading.Lock()
+        self.done = threading.Event()
+        self.result: T | None = None
+        self.error: BaseException | None = None
+
+    def claim_and_run(self) -> bool:
+        """Run the part unless another thread has claimed it; whether this one ran it."""
+        if not self._claim.acquire(blocking=False):
+            return False
+        try:
+            # numpy's floating-point error handling is per thread: follow the caller's
+            with np.errstate(**self._err):
+                self.result = self._work(self._lo, self._hi)
+        except BaseException as exc:              # handed back to the caller
+            self.error = exc
+        finally:
+            self.done.set()
+        return True
+
+
 def run_parts(work: Callable[[int, int], T], parts: Sequence[tuple[int, int]]) -> list[T]:
     """``work(lo, hi)`` for every part, the first in this thread; results in part order.
 
-    Every part runs to its end even when another fails; a failure is raised only after
-    all have finished, so no thread is still writing into the output when the caller
-    sees the error.
+    The workers are shared by every reader of the process: a handed-over part that no
+    worker has started by the time the caller is done with its own is run by the
+    caller, so a busy pool never makes a read slower than one thread. Every part runs
+    to its end even when another fails; a failure is raised only after all have
+    finished, so no thread is still writing into the output when the caller sees it.
     """
     if len(parts) == 1:
         return [work(*parts[0])]
-    # numpy's floating-point error handling is per thread: the parts follow the caller's
     err = np.geterr()
     workers = _get_workers()
-    handed = parts[1:1 + workers.ensure(min(MAX_WORKERS, len(parts) - 1))]
-    futures: list[Future[T]] = []
-    for lo, hi in handed:
-        fut: Future[T] = Future()
-
-        def job(lo: int = lo, hi: int = hi, fut: Future[T] = fut) -> None:
-            try:
-                with np.errstate(**err):
-                    fut.set_result(work(lo, hi))
-            except BaseException as exc:     # handed back to the caller
-                fut.set_exception(exc)
-
-        workers.hand_over(job)
-        futures.append(fut)
-    inline = [parts[0], *parts[1 + len(handed):]]
-    results: dict[int, T] = {}
-    error: BaseException | None = None
-    for i, (lo, hi) in zip([0, *range(1 + len(handed), len(parts))], inline, strict=True):
-        try:
-            results[i] = work(lo, hi)
-        except BaseException as exc:       # re-raised below, after the other parts finish
-            error = error or exc
-    for i, fut in enumerate(futures, start=1):
-        try:
-            results[i] = fut.result()
-        except BaseException as exc:
-            error = error or exc
-    if error is not None:
-        raise error
-    return [results[i] for i in range(len(parts))]
+    n = workers.ensure(min(MAX_WORKERS, len(parts) - 1))
+    handed = [_Part(work, lo, hi, err) for lo, hi in parts[1:1 + n]]
+    for part in handed:
+        workers.hand_over(part.claim_and_run)
+    mine = [_Part(work, lo, hi, err) for lo, hi in [parts[0], *parts[1 + n:]]]
+    for part in mine:
+        part.claim_and_run()
+    for part in handed:
+        if not part.claim_and_run():
+            part.done.wait()
+    ordered = [mine[0], *handed, *mine[1:]]
+    for part in ordered:
+        if part.error is not None:
+            raise part.error
+    return [part.result for part in ordered]        # type: ignore[misc]

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import multiprocessing
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -104,6 +105,7 @@ def test_parts_run_in_other_threads_and_in_order():
 
         def work(lo: int, hi: int) -> int:
             seen.append((lo, hi, threading.current_thread().name))
+            threading.Event().wait(0.05)     # the workers claim their parts meanwhile
             return lo
 
         parts = [(0, 1), (1, 2), (2, 3), (3, 4)]
@@ -113,6 +115,38 @@ def test_parts_run_in_other_threads_and_in_order():
         assert any(name.startswith("c3dlazy-decode") for name in names)
     finally:
         parallel.set_decode_threads(None)
+
+
+def test_a_busy_pool_never_makes_a_read_wait(threads):
+    """Workers are shared by every reader: a part no worker has started is run by the
+    caller itself once it is done with its own."""
+    threads(3)
+    workers = parallel._get_workers()
+    busy = workers.ensure(2)                 # the workers run_parts will find
+    release = threading.Event()
+    started = threading.Semaphore(0)
+
+    def block() -> None:
+        started.release()
+        release.wait(30)
+
+    for _ in range(busy):                    # every worker busy until released
+        workers.hand_over(block)
+    for _ in range(busy):
+        assert started.acquire(timeout=10)
+    try:
+        names: list[str] = []
+
+        def work(lo: int, hi: int) -> int:
+            names.append(threading.current_thread().name)
+            return lo * 10
+
+        t0 = time.monotonic()
+        assert parallel.run_parts(work, [(0, 1), (1, 2), (2, 3)]) == [0, 10, 20]
+        assert time.monotonic() - t0 < 5
+        assert set(names) == {threading.current_thread().name}
+    finally:
+        release.set()
 
 
 def test_a_failing_part_raises_after_every_part_finished():
