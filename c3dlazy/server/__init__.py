@@ -30,12 +30,14 @@ def serve(config: ServerConfig, *, host: str = "127.0.0.1", port: int = 8000,
     import uvicorn
 
     from .app import json_line_writer
+    from .protocol import header_deadline_protocol
     stream = None
     if access_log != "-":
         stream = open(access_log, "a", encoding="utf-8")  # noqa: SIM115 - lives as the server
     try:
         app = create_app(config, access_log=json_line_writer(stream))
-        uvicorn.run(app, host=host, port=port, http="h11", lifespan="on", access_log=False,
+        uvicorn.run(app, host=host, port=port, http=header_deadline_protocol(
+                        config.header_timeout), lifespan="on", access_log=False,
                     log_level="warning", timeout_keep_alive=5)
     finally:
         if stream is not None:

@@ -31,6 +31,10 @@ class ServerConfig:
         slower than that is answered 408 (the slow-loris defence).
     idle_timeout:
         Seconds allowed between two body chunks (``None``: ``read_timeout``).
+    header_timeout:
+        Seconds a connection may take to send a complete request head, from its
+        opening and again from the end of each response it keeps alive; then it is
+        answered 408 ``HEADER_TIMEOUT`` and closed (slow loris on the headers).
     concurrency:
         Uploads in flight; one more is answered 503 with ``Retry-After``.
     max_seconds:
@@ -64,6 +68,7 @@ class ServerConfig:
     max_upload: int = 64 * MiB
     read_timeout: float = 30.0
     idle_timeout: float | None = None
+    header_timeout: float = 10.0
     concurrency: int = 16
     max_seconds: float = 10.0
     workers: int = field(default_factory=lambda: max(1, min(8, os.cpu_count() or 1)))
@@ -86,7 +91,7 @@ class ServerConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 0:
                 raise ValueError(f"ServerConfig.{name} must be a non-negative int, not {value!r}")
-        for name in ("read_timeout", "max_seconds"):
+        for name in ("read_timeout", "max_seconds", "header_timeout"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or isinstance(value, bool) or not value > 0:
                 raise ValueError(f"ServerConfig.{name} must be a positive number, not {value!r}")
@@ -152,6 +157,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              f"(default {d.read_timeout:g})")
     parser.add_argument("--idle-timeout", type=_positive, default=None, metavar="S",
                         help="seconds allowed between two body chunks (default: --read-timeout)")
+    parser.add_argument("--header-timeout", type=_positive, default=d.header_timeout,
+                        metavar="S", help="seconds a connection may take to send a request "
+                        f"head (default {d.header_timeout:g})")
     parser.add_argument("--concurrency", type=int, default=d.concurrency, metavar="N",
                         help=f"uploads in flight before 503 (default {d.concurrency})")
     parser.add_argument("--max-seconds", type=_positive, default=d.max_seconds, metavar="S",
@@ -170,6 +178,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def config_from_args(args: argparse.Namespace) -> ServerConfig:
     """The :class:`ServerConfig` the parsed options describe (``ValueError`` if inconsistent)."""
     return ServerConfig(max_upload=args.max_upload, read_timeout=args.read_timeout,
-                        idle_timeout=args.idle_timeout, concurrency=args.concurrency,
+                        idle_timeout=args.idle_timeout, header_timeout=args.header_timeout,
+                        concurrency=args.concurrency,
                         max_seconds=args.max_seconds, workers=args.workers,
                         chunk_frames=args.chunk, linger_bytes=args.linger)
