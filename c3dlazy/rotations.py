@@ -5,8 +5,9 @@ reals in the file float format: a 4x4 homogeneous transform in column-major orde
 reliability; a negative (or non-finite) reliability marks the rotation invalid (NaN
 matrix). The section starts at block ``ROTATION:DATA_START`` and holds
 ``frames x RATIO x USED x 68`` bytes; it is bounds-checked like the main data section:
-a section that runs past the end of the file or overlaps the header or the point data
-is an ERROR (strict mode raises; lenient mode keeps the whole frames that lie clear).
+a section that runs past the end of the file or overlaps the header, the parameter
+section or the point data is an ERROR (strict mode raises; lenient mode keeps the whole
+frames that lie clear).
 """
 
 from __future__ import annotations
@@ -95,7 +96,8 @@ def _ratio(f: Any, sink: Diagnostics) -> int:
 
 
 def _frames(f: Any, source: Any, start: int, fb: int, sink: Diagnostics) -> int:
-    """Rotation frames that lie in the file clear of the header and the point data."""
+    """Rotation frames that lie in the file clear of the header, the parameter records and
+    the point data."""
     F = f.frame_count
     declared = _scalar(f, "ROTATION:FRAMES")
     if declared is not None and declared != F:
@@ -105,15 +107,14 @@ def _frames(f: Any, source: Any, start: int, fb: int, sink: Diagnostics) -> int:
     if fb == 0 or F == 0:
         return F
     lay = f.layout
-    d0, d1 = lay.data_offset, lay.data_offset + F * lay.frame_bytes
     keep = F
-    end = start + F * fb
-    if start < d1 and end > d0 and lay.frame_bytes and F:
-        keep = max(0, (d0 - start) // fb) if start < d0 else 0
-        sink.report("ROTATION_OVERLAP", "ROTATION:DATA_START", f"the rotation section (bytes "
-                    f"{start}..{end}) overlaps the point data (bytes {d0}..{d1}); keeping "
-                    f"{keep} frames", raw=start, chosen=keep, severity=Severity.ERROR,
-                    error=InvalidDataError, offset=start)
+    walk = f.parameter_index.walk
+    if walk.end > walk.start:    # the records walked, from the section's 4-byte head on
+        keep = _clear_of(start, fb, keep, (walk.start - 4, walk.end), "the parameter section",
+                         sink)
+    if lay.frame_bytes:
+        d0 = lay.data_offset
+        keep = _clear_of(start, fb, keep, (d0, d0 + F * lay.frame_bytes), "the point data", sink)
     size = source.size
     if size is not None and start + keep * fb > size:
         fit = max(0, (size - start) // fb)
@@ -123,6 +124,22 @@ def _frames(f: Any, source: Any, start: int, fb: int, sink: Diagnostics) -> int:
                     error=TruncatedError, offset=start)
         keep = fit
     return keep
+
+
+def _clear_of(start: int, fb: int, keep: int, region: tuple[int, int], what: str,
+              sink: Diagnostics) -> int:
+    """``keep`` rotation frames from ``start``, cut to those before ``region`` if the
+    section overlaps it (an ERROR: strict mode raises)."""
+    r0, r1 = region
+    end = start + keep * fb
+    if not (keep and start < r1 and end > r0):
+        return keep
+    clear = max(0, (r0 - start) // fb) if start < r0 else 0
+    sink.report("ROTATION_OVERLAP", "ROTATION:DATA_START", f"the rotation section (bytes "
+                f"{start}..{end}) overlaps {what} (bytes {r0}..{r1}); keeping {clear} frames",
+                raw=start, chosen=clear, severity=Severity.ERROR, error=InvalidDataError,
+                offset=start)
+    return clear
 
 
 def _decode(f: Any, sink: Diagnostics, R: int, ratio: int):

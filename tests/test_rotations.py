@@ -114,6 +114,25 @@ def test_overlapping_the_point_data(tmp_path) -> None:
         assert "ROTATION_OVERLAP" in [d.code for d in f.diagnostics]
 
 
+def test_overlapping_the_parameter_section(tmp_path) -> None:
+    """ROTATION:DATA_START on the parameter section's own block: its records would be read
+    as rotations. Strict raises, lenient keeps no frame; with the header's data start,
+    where the parameters end, the section is accepted again (a control)."""
+    path, _ = _write(tmp_path)
+    with c3dlazy.open(path) as f:
+        pb = f.header.parameter_block
+    data = _patched(path, "ROTATION:DATA_START", pb)
+    with c3dlazy.open(data, mode="strict") as f, pytest.raises(c3dlazy.C3DError) as ei:
+        f.rotations  # noqa: B018
+    assert ei.value.code == "ROTATION_OVERLAP"
+    assert "parameter section" in str(ei.value)
+    with c3dlazy.open(data, mode="lenient") as f:
+        assert f.rotations.shape[0] == 0
+        assert "ROTATION_OVERLAP" in [d.code for d in f.diagnostics]
+    with c3dlazy.open(path, mode="strict") as f:
+        assert f.rotations.shape[0] > 0
+
+
 def test_data_start_in_the_header(tmp_path) -> None:
     path, _ = _write(tmp_path)
     data = _patched(path, "ROTATION:DATA_START", 1)
