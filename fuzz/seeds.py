@@ -109,6 +109,7 @@ def generated() -> dict[str, bytes]:
                         out[f"gen-{proc}-{storage}-{kind}"] = buf.getvalue()
                     except Exception:
                         continue
+        out.update(_semantic_seeds(write, rng))
     # hand-built shapes the writer never makes
     for fmt in ("intel", "dec", "mips"):
         P, F = 2, 3
@@ -139,6 +140,52 @@ def generated() -> dict[str, bytes]:
     a_frames = b"".join(i16(v) for v in (1, 2, 3, 4) * 3)
     out["raw-analog-unsigned"] = raw_c3d(point_params(0, 3, 1.0, 50.0) + ana, analog=4,
                                          samples=2, last=3, scale=1.0, data=a_frames)
+    return out
+
+
+def _plate_parameters(kind: int, channels: int) -> dict:
+    from c3dlazy.writer import ParamSpec
+    corners = [232.0, 254, 0, -232, 254, 0, -232, -254, 0, 232, -254, 0]
+    plate = {"USED": ParamSpec(1, "int"), "TYPE": ParamSpec([kind], "int"),
+             "ZERO": ParamSpec([1, 4], "int"),
+             "CHANNEL": ParamSpec(list(range(1, channels + 1)), "int", dims=(channels, 1)),
+             "CORNERS": ParamSpec(corners, "float", dims=(3, 4, 1)),
+             "ORIGIN": ParamSpec([0.0, 0.0, -40.0], "float", dims=(3, 1))}
+    if kind == 4:
+        cal = [1.0 if i % 7 == 0 else 0.01 for i in range(36)]
+        plate["CAL_MATRIX"] = ParamSpec(cal, "float", dims=(6, 6, 1))
+    return {"FORCE_PLATFORM": plate}
+
+
+def _semantic_seeds(write, rng) -> dict[str, bytes]:
+    """Files with force platforms (types 2, 3, 4), a rotation section and events, in every
+    number format: the fuzzer reaches those decoders only from inputs that have them."""
+    import numpy as np
+    out: dict[str, bytes] = {}
+    frames, S = 8, 2
+    pts = rng.normal(0, 300, (frames, 1, 3)).astype(np.float32)
+    for proc in ("intel", "dec", "mips"):
+        for kind, channels in ((2, 6), (3, 8), (4, 6)):
+            ana = rng.normal(0, 20, (frames * S, channels)).astype(np.float32)
+            ana[:, 2] += 300                               # Fz loaded: COP computed
+            buf = io.BytesIO()
+            try:
+                write(buf, pts, analogs=ana, point_rate=50.0, analog_rate=100.0,
+                      analog_samples_per_frame=S, parameters=_plate_parameters(kind, channels),
+                      processor=proc, point_labels=["M"])
+            except Exception:
+                continue
+            out[f"gen-{proc}-plate-type{kind}"] = buf.getvalue()
+        m = rng.normal(0, 1, (frames * 2, 2, 4, 4))
+        m[..., 3, :] = (0.0, 0.0, 0.0, 1.0)
+        m[3, 1] = np.nan                                  # one invalid rotation
+        buf = io.BytesIO()
+        try:
+            write(buf, pts, point_rate=50.0, rotations=m, rotation_ratio=2, processor=proc,
+                  events=[("RHS", 0.02), ("LTO", 0.1, False)])
+        except Exception:
+            continue
+        out[f"gen-{proc}-rotations-events"] = buf.getvalue()
     return out
 
 
