@@ -224,6 +224,8 @@ class PointDecoder:
         contiguous block buffer; the common case (a standard fourth word, finite
         coordinates) then costs one comparison of the fourth words and one dot product;
         the rare cases (invalid, non-standard words, non-finite coordinates) go by index.
+        A large read is cut into frame ranges on block boundaries, decoded in parallel
+        threads (:mod:`c3dlazy.parallel`); their reports are replayed in range order.
         """
         want_xyz, want_res, want_cam = want
         n, p = raw_points.shape[:2]
@@ -249,7 +251,8 @@ class PointDecoder:
                                       None if cam is None else cam[lo:hi],
                                       step, stats is not None)
 
-        for done in parallel.run_parts(work, parallel.split(n, 16 * p, align=step)):
+        record_bytes = 4 * raw_points.dtype.itemsize * p        # stored bytes per frame
+        for done in parallel.run_parts(work, parallel.split(n, record_bytes, align=step)):
             for report in done.reports:
                 self._once(*report)
             if stats is not None and done.stats is not None:
