@@ -154,31 +154,23 @@ class _RangeWork:
 
     def __init__(self, storage: str, rows: int, points: int, raw_dtype: np.dtype,
                  count_flags: bool) -> None:
-        self._words = np.empty((rows, points, 3), raw_dtype) if storage == "int" else None
-        self._w4 = np.empty((rows, points), np.int16 if storage == "int" else np.float32)
-        self.words, self.w4 = self._words, self._w4
+        self.words = np.empty((rows, points, 3), raw_dtype) if storage == "int" else None
+        self.w4 = np.empty((rows, points), np.int16 if storage == "int" else np.float32)
         self._words16: np.ndarray | None = None
         self._records: np.ndarray | None = None
         self.stats = FlagStats() if count_flags else None
         self.reports: list[tuple] = []
 
-    def take(self, rows: int) -> _RangeWork:
-        """The buffers cut to a block of ``rows`` frames (the last block is shorter)."""
-        if rows != len(self._w4):
-            self.w4 = self._w4[:rows]
-            self.words = None if self._words is None else self._words[:rows]
-        return self
-
     def vax_records(self, rows: int) -> np.ndarray:
         """A reused float32 (rows, P, 4) buffer for a block's converted VAX records."""
         if self._records is None:
-            self._records = np.empty((*self._w4.shape, 4), np.float32)
+            self._records = np.empty((*self.w4.shape, 4), np.float32)
         return self._records[:rows]
 
     def int16_words(self, w4: np.ndarray) -> np.ndarray:
         """The block's real fourth words cast to int16 (truncated) in a reused buffer."""
         if self._words16 is None:
-            self._words16 = np.empty(self._w4.shape, np.int16)
+            self._words16 = np.empty(self.w4.shape, np.int16)
         out = self._words16[:len(w4)]
         np.copyto(out, w4, casting="unsafe")
         return out
@@ -230,7 +222,8 @@ class PointDecoder:
         want_xyz, want_res, want_cam = want
         n, p = raw_points.shape[:2]
         o_xyz, o_res, o_cam = out if out is not None else (None, None, None)
-        step = max(1, self.BLOCK_BYTES // max(1, 16 * p))
+        record_bytes = 4 * raw_points.dtype.itemsize * p        # stored bytes per frame
+        step = max(1, self.BLOCK_BYTES // max(1, record_bytes))
         xyz = None
         if want_xyz:
             xyz = _check_out(o_xyz, (n, p, 3), np.float32)
@@ -251,7 +244,6 @@ class PointDecoder:
                                       None if cam is None else cam[lo:hi],
                                       step, stats is not None)
 
-        record_bytes = 4 * raw_points.dtype.itemsize * p        # stored bytes per frame
         for done in parallel.run_parts(work, parallel.split(n, record_bytes, align=step)):
             for report in done.reports:
                 self._once(*report)
@@ -276,7 +268,7 @@ class PointDecoder:
                 self._decode_block(raw[lo:hi], coords,
                                    None if res is None else res[lo:hi],
                                    None if cam is None else cam[lo:hi],
-                                   work.take(hi - lo))
+                                   work)
         return work
 
     def _decode_block(self, raw: np.ndarray, xyz: np.ndarray, res: np.ndarray | None,
@@ -311,26 +303,28 @@ class PointDecoder:
                          ) -> np.ndarray:
         """Integers: X, Y, Z compacted into block scratch, converted, scaled in place;
         returns the fourth words (int16, contiguous)."""
-        words = scratch.words
-        assert words is not None          # made for integer storage
+        n = len(raw)                      # the last block of a range is shorter
+        assert scratch.words is not None  # made for integer storage
+        words, w4 = scratch.words[:n], scratch.w4[:n]
         compact_xyz(raw, words)
         np.copyto(xyz, words, casting="unsafe")
         xyz *= np.float32(self.layout.scale)
-        np.copyto(scratch.w4, raw[..., 3], casting="unsafe")
-        return scratch.w4
+        np.copyto(w4, raw[..., 3], casting="unsafe")
+        return w4
 
     def _real_coordinates(self, raw: np.ndarray, xyz: np.ndarray, scratch: _RangeWork
                           ) -> np.ndarray:
         """Reals: X, Y, Z copied exactly once into ``xyz`` (IEEE: converted in place there;
         VAX: converted before, in block scratch); returns the fourth words as native
         float32 (contiguous)."""
+        w4 = scratch.w4[:len(raw)]        # the last block of a range is shorter
         if self.layout.processor == "dec":
             # whole records converted into cache-resident scratch (one pass over
             # contiguous words), then compacted from there like IEEE records
             recs = scratch.vax_records(len(raw))
             _vals, reserved = vax_to_ieee(raw, out=recs)
             compact_xyz(recs, xyz)
-            np.copyto(scratch.w4, recs[..., 3])
+            np.copyto(w4, recs[..., 3])
             if reserved:
                 scratch.once("DEC_RESERVED_OPERAND",
                              f"{reserved} VAX reserved operands in frame data read as NaN",
@@ -339,8 +333,8 @@ class PointDecoder:
             compact_xyz(raw, xyz)
             if self.layout.processor == "mips":
                 xyz.byteswap(inplace=True)
-            np.copyto(scratch.w4, raw[..., 3])      # a byte-order conversion is bit-exact
-        return scratch.w4
+            np.copyto(w4, raw[..., 3])      # a byte-order conversion is bit-exact
+        return w4
 
     def _with_nonfinite(self, xyz: np.ndarray, missing: np.ndarray, work: _RangeWork
                         ) -> np.ndarray:
