@@ -18,6 +18,7 @@ threads; 1 decodes in the calling thread only.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import os
 import queue
@@ -37,14 +38,17 @@ MIN_PART_BYTES = 1 << 20
 #: more threads than this gain nothing on memory-bound decoding
 MAX_THREADS = 4
 
-#: worker threads at most (beyond, parts run in the calling thread)
-MAX_WORKERS = 63
+#: the largest thread setting accepted (one thread is the caller: the rest are workers)
+MAX_SETTING = 64
+MAX_WORKERS = MAX_SETTING - 1
 
 _setting: int | None = None
 _workers_lock = threading.Lock()
 
 
+@functools.cache
 def _usable_cpus() -> int:
+    """Asked once: every read splits, and the affinity is a system call."""
     try:
         return len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
@@ -58,7 +62,7 @@ def decode_threads() -> int:
         return _setting
     env = os.environ.get("C3DLAZY_THREADS", "").strip()
     if env.isdigit() and int(env) >= 1:
-        return min(int(env), 64)
+        return min(int(env), MAX_SETTING)
     return max(1, min(MAX_THREADS, _usable_cpus()))
 
 
@@ -66,8 +70,9 @@ def set_decode_threads(n: int | None) -> None:
     """Use ``n`` threads per read (1: the calling thread only); ``None`` restores the
     default (``C3DLAZY_THREADS``, else the usable CPUs, at most 4)."""
     global _setting
-    if n is not None and (not isinstance(n, int) or isinstance(n, bool) or not 1 <= n <= 64):
-        raise ValueError("decode threads must be an int from 1 to 64, or None")
+    if n is not None and (not isinstance(n, int) or isinstance(n, bool)
+                          or not 1 <= n <= MAX_SETTING):
+        raise ValueError(f"decode threads must be an int from 1 to {MAX_SETTING}, or None")
     _setting = n
 
 
@@ -127,6 +132,7 @@ def _get_workers() -> _Workers:
 def _forget_workers() -> None:
     global _workers
     _workers = None
+    _usable_cpus.cache_clear()      # a child may be given other CPUs
 
 
 if hasattr(os, "register_at_fork"):
