@@ -125,7 +125,7 @@ def _first_number(p: Parameter, sink: Diagnostics) -> float | None:
                     raw=p.type, chosen="ignored", severity=Severity.ERROR,
                     error=InvalidParameterError)
         return None
-    flat = p._numbers()
+    flat = p.flat()
     if flat.size == 0:
         sink.report("PARAM_VALUE_INVALID", p.key, f"{p.key} is empty", raw=list(p.dims),
                     chosen="ignored", severity=Severity.ERROR,
@@ -145,7 +145,7 @@ def _count(index: ParameterIndex, key: str, engine: UnsignedEngine, sink: Diagno
                     raw="char", chosen="ignored", severity=Severity.ERROR,
                     error=InvalidParameterError)
         return None, p
-    flat = p._numbers()
+    flat = p.flat()
     if flat.size <= word:
         sink.report("PARAM_VALUE_INVALID", p.key, f"{p.key} has {flat.size} elements",
                     raw=list(p.dims), chosen="ignored", severity=Severity.ERROR,
@@ -160,10 +160,8 @@ def _count(index: ParameterIndex, key: str, engine: UnsignedEngine, sink: Diagno
                         error=InvalidParameterError)
             return None, p
         return int(fv), p
-    n = int(v)
-    if n < 0:   # engine.count keeps a non-negative value as it is: no field name needed
-        n = engine.count(p.key if word == 0 else f"{p.key}[{word}]", n,
-                         bits=8 if p.type_code == 1 else 16)
+    bits = 8 if p.type_code == 1 else 16
+    n = engine.count(p.key if word == 0 else f"{p.key}[{word}]", int(v), bits=bits)
     if n < 0:      # only with unsigned=False: a negative count cannot be used
         sink.report("PARAM_VALUE_INVALID", p.key, f"{p.key} = {n} is negative (unsigned=False)",
                     raw=n, chosen="ignored")
@@ -257,8 +255,8 @@ def _frame_candidates(c: _Ctx) -> tuple[dict[str, int], list[str], dict[str, Any
                         chosen="ignored")
     frames_p = idx.find("POINT:FRAMES")
     frames_real = False
-    if frames_p is not None and frames_p.type_code != -1 and frames_p._numbers().size:
-        raw = float(frames_p._numbers()[0])
+    if frames_p is not None and frames_p.type_code != -1 and frames_p.flat().size:
+        raw = float(frames_p.flat()[0])
         if frames_p.type_code == 4:
             frames_real = True
             if math.isfinite(raw) and raw >= 0 and raw == int(raw):
@@ -318,7 +316,7 @@ def _trial_range(c: _Ctx) -> tuple[int, int] | None:
     for p in (ps, pe):
         if p.type_code not in (1, 2, 4):
             return None
-        flat = p._numbers()
+        flat = p.flat()
         if flat.size < 2:
             c.sink.report("TRIAL_RANGE_INVALID", p.key, f"{p.key} has {flat.size} words, needs 2",
                           raw=list(p.dims), chosen="ignored")
@@ -329,18 +327,15 @@ def _trial_range(c: _Ctx) -> tuple[int, int] | None:
                 return None
             lo, hi = int(w[0]), int(w[1])
         else:
-            lo, hi = int(flat[0]), int(flat[1])
-            lo = _trial_word(c, p, 0, lo) if lo < 0 else lo
-            hi = _trial_word(c, p, 1, hi) if hi < 0 else hi
+            bits = 8 if p.type_code == 1 else 16
+            lo = c.engine.count(f"{p.key}[0]", int(flat[0]), bits=bits,
+                                rule="TRIAL words are defined unsigned")
+            hi = c.engine.count(f"{p.key}[1]", int(flat[1]), bits=bits,
+                                rule="TRIAL words are defined unsigned")
         if lo < 0 or hi < 0:       # unsigned=False
             return None
         out.append(lo + 65536 * hi)
     return out[0], out[1]
-
-
-def _trial_word(c: _Ctx, p: Parameter, i: int, signed: int) -> int:
-    return c.engine.count(f"{p.key}[{i}]", signed, bits=8 if p.type_code == 1 else 16,
-                          rule="TRIAL words are defined unsigned")
 
 
 def _data_start(c: _Ctx, pb: int, params_end: int, fb: int,

@@ -457,7 +457,7 @@ class Parameter:
                 raw=list(ref.dims), chosen="empty", severity=Severity.ERROR,
                 error=InvalidParameterError, offset=ref.data_offset)
             return [] if ref.type == -1 else np.zeros(0, dtype=_EMPTY_DTYPES[ref.type])
-        raw = self._index._bytes(ref.data_offset, ref.data_size)     # self.raw
+        raw = self.raw
         if ref.type == -1:
             strings = self._strings_from(raw)
             return strings[0] if len(ref.dims) <= 1 else strings
@@ -522,20 +522,12 @@ class Parameter:
         return flat.view(np.uint8 if self._ref.type == 1 else np.uint16)
 
     def flat(self) -> np.ndarray:
-        """Numeric values as a flat float64/int64 array in storage order (empty for char)."""
-        if self._ref.type == -1:
-            return np.zeros(0)
-        return np.asarray(self.value).reshape(-1, order="F")
-
-    def _numbers(self) -> np.ndarray:
-        """:meth:`flat`, made once: the reader's own read-only look at a numeric value (the
-        layout reads a count or rate several times; each ``flat()`` is a new array)."""
+        """Numeric values as a flat array in storage order (empty for char): a view of
+        :attr:`value`, made once (the layout reads counts and rates several times)."""
         if self._flat is None:
-            if self._ref.type == -1:
-                return self.flat()
-            v = self.value      # flat()'s array, without its asarray for an array value
-            self._flat = v.reshape(-1, order="F") if isinstance(v, np.ndarray) else \
-                np.asarray(v).reshape(-1, order="F")
+            v = self.value if self._ref.type != -1 else np.zeros(0)
+            self._flat = (v if isinstance(v, np.ndarray) else np.asarray(v)).reshape(
+                -1, order="F")
         return self._flat
 
     def __repr__(self) -> str:
@@ -750,7 +742,7 @@ class ParameterIndex:
             if grp is None:
                 grp = by_id[gid] = self._orphan_group(ref)
                 gkeys[gid] = grp.key
-            pkey = ref.name_raw.decode("latin-1").rstrip(" ").upper()     # ref.key
+            pkey = ref.key
             full = f"{gkeys[gid]}:{pkey}"
             p = Parameter(grp.name, ref, self, full)
             members = grp.parameters
