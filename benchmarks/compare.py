@@ -74,14 +74,11 @@ def baseline(path: Path, f: c3dlazy.C3DFile, lo: int = 0, n: int | None = None
              ) -> tuple[np.ndarray, np.ndarray]:
     """Frames ``[lo, lo + n)`` the plain numpy way: (points (n,P,3), analogs (n*S, A))."""
     lay = f.layout
-    fmt = lay.number_format
     cal = f.calibration
     n = lay.frame_count - lo if n is None else n
-    word = fmt.int16 if lay.storage == "int" else fmt.float32     # DEC reals: "<u4" words
-    P, S, A = lay.point_count, lay.analog_samples_per_frame, lay.analog_channel_count
-    rec = np.memmap(path, dtype=np.dtype([("p", word, (P, 4)), ("a", word, (S, A))]),
-                    mode="r", offset=lay.frame_offset(lo), shape=(n,))
-    vax = fmt.vax and lay.storage == "float"
+    S, A = lay.analog_samples_per_frame, lay.analog_channel_count
+    rec = _mapped_records(path, f, lo, n)
+    vax = lay.number_format.vax and lay.storage == "float"
     p = _plain_vax(rec["p"]) if vax else rec["p"].astype(np.float32)
     xyz = p[..., :3]
     if lay.storage == "int":
@@ -107,14 +104,17 @@ def _one_thread(fn):
         parallel.set_decode_threads(None)
 
 
-def _mapped_records(path: Path, f: c3dlazy.C3DFile) -> np.ndarray:
-    """The data section mapped as frame records of raw words (points, analogs)."""
+def _mapped_records(path: Path, f: c3dlazy.C3DFile, lo: int = 0, n: int | None = None
+                    ) -> np.ndarray:
+    """Frames ``[lo, lo + n)`` mapped as records of raw words (points, analogs); DEC reals
+    as their ``<u4`` patterns."""
     lay = f.layout
     fmt = lay.number_format
     word = fmt.int16 if lay.storage == "int" else fmt.float32
     P, S, A = lay.point_count, lay.analog_samples_per_frame, lay.analog_channel_count
     return np.memmap(path, dtype=np.dtype([("p", word, (P, 4)), ("a", word, (S, A))]),
-                     mode="r", offset=lay.frame_offset(0), shape=(lay.frame_count,))
+                     mode="r", offset=lay.frame_offset(lo),
+                     shape=(lay.frame_count - lo if n is None else n,))
 
 
 def baseline_open(path: Path) -> int:
