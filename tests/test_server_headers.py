@@ -17,7 +17,7 @@ import pytest
 pytest.importorskip("starlette")
 pytest.importorskip("uvicorn")
 
-from serverkit import HOST, ServiceProcess
+from serverkit import HOST, ServiceProcess, _answer_complete, _parse_response
 
 HEADER_TIMEOUT = 1.5
 
@@ -33,27 +33,17 @@ def service(tmp_path_factory):
 def _read_answer(sock: socket.socket, deadline: float) -> tuple[int | None, dict, bool]:
     """(status, JSON body, closed after it) of one response read from ``sock``."""
     data = b""
-    while b"\r\n\r\n" not in data and time.monotonic() < deadline:
-        part = sock.recv(65536)
-        if not part:
-            return None, {}, True
-        data += part
-    head, _, rest = data.partition(b"\r\n\r\n")
-    lines = head.decode("latin-1").split("\r\n")
-    status = int(lines[0].split()[1])
-    length = next(int(ln.split(":", 1)[1]) for ln in lines[1:]
-                  if ln.lower().startswith("content-length:"))
-    while len(rest) < length and time.monotonic() < deadline:
+    while not _answer_complete(data) and time.monotonic() < deadline:
         part = sock.recv(65536)
         if not part:
             break
-        rest += part
-    body = json.loads(rest[:length]) if length else {}
+        data += part
+    status, headers, body = _parse_response(data)
     closed = False
-    if "connection: close" in head.decode("latin-1").lower():
+    if headers.get("connection") == "close":
         sock.settimeout(max(0.1, deadline - time.monotonic()))
         closed = sock.recv(1) == b""
-    return status, body, closed
+    return status, (json.loads(body) if body else {}), closed
 
 
 def _trickle(sock: socket.socket, data: bytes, gap: float, until: float) -> None:
