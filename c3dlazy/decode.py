@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import parallel
+from . import _accel, parallel
 from .errors import Diagnostics, Severity
 from .layout import FrameLayout
 from .numbers import vax_to_ieee
@@ -89,6 +89,9 @@ compact_xyz = _compact_overlapping if _overlapping_copy_works() else _compact_by
 #: (low, high): the byte of a native 16-bit word that holds its low / high 8 bits
 _BYTE_OF_WORD = (0, 1) if sys.byteorder == "little" else (1, 0)
 
+#: the ``kind`` of :func:`c3dlazy._kernels.points_real` for each processor's reals
+_REAL_KIND = {"intel": 0, "mips": 1, "dec": 2}
+
 #: three NaN coordinates as one 12-byte item, scattered by point index
 _NAN_XYZ = np.full(3, np.nan, np.float32).view("V12")[0]
 
@@ -160,6 +163,15 @@ class _RangeWork:
         self._records: np.ndarray | None = None
         self.stats = FlagStats() if count_flags else None
         self.reports: list[tuple] = []
+        self._special: tuple[np.ndarray, np.ndarray] | None = None
+
+    def special_buffers(self) -> tuple[np.ndarray, np.ndarray]:
+        """Reused (index int64, value float32) buffers of a block's size, which the kernels
+        fill with the special fourth words (every point, at most)."""
+        if self._special is None:
+            size = self.w4.size
+            self._special = (np.empty(size, np.int64), np.empty(size, np.float32))
+        return self._special
 
     def vax_records(self, rows: int) -> np.ndarray:
         """A reused float32 (rows, P, 4) buffer for a block's converted VAX records."""
@@ -278,17 +290,14 @@ class PointDecoder:
             if stats is not None:
                 stats.add(0, xyz.reshape(-1, 3)[:0])
             return
-        if self.layout.storage == "int":
-            w4 = self._int_coordinates(raw, xyz, work)
-            missing = flagged = np.flatnonzero(w4 < 0)
-            unknown = None
+        kernels = _accel.kernels()
+        if kernels is None:
+            flagged, unknown, finite = self._numpy_block(raw, xyz, res, cam, work)
         else:
-            w4 = self._real_coordinates(raw, xyz, work)
-            # 0 <= W4 < 32767.0 is the common, standard case: everything else goes by index
-            special = np.flatnonzero(w4.view(np.uint32) >= np.uint32(0x46FFFE00))
-            missing, unknown = self._classify_specials(w4, special, xyz, work)
-            flagged = missing
-            missing = self._with_nonfinite(xyz, missing, work)
+            flagged, unknown, finite = self._fused_block(kernels, raw, xyz, res, cam, work)
+        missing = flagged
+        if self.layout.storage != "int":
+            missing = self._with_nonfinite(xyz, flagged, work, finite)
         flat = xyz.reshape(-1, 3)
         if stats is not None:
             stats.add(flat.shape[0], flat[flagged])
@@ -297,7 +306,54 @@ class PointDecoder:
         elif missing.size:
             xyz.view("V12").reshape(-1)[missing] = _NAN_XYZ
         if res is not None or cam is not None:
-            self._residuals_and_cameras(w4, work, res, cam, missing, unknown)
+            gone = missing if unknown is None or not unknown.size else np.union1d(missing,
+                                                                                  unknown)
+            if res is not None:
+                res.reshape(-1)[gone] = np.nan
+            if cam is not None:
+                cam.reshape(-1)[gone] = 0
+
+    def _numpy_block(self, raw: np.ndarray, xyz: np.ndarray, res: np.ndarray | None,
+                     cam: np.ndarray | None, work: _RangeWork
+                     ) -> tuple[np.ndarray, np.ndarray | None, bool | None]:
+        """The reference path: coordinates into ``xyz``, residuals and cameras of every
+        fourth word; returns (flagged index, unknown index, None: finiteness not known)."""
+        unknown = None
+        if self.layout.storage == "int":
+            w4 = self._int_coordinates(raw, xyz, work)
+            flagged = np.flatnonzero(w4 < 0)
+        else:
+            w4 = self._real_coordinates(raw, xyz, work)
+            # 0 <= W4 < 32767.0 is the common, standard case: everything else goes by index
+            special = np.flatnonzero(w4.view(np.uint32) >= np.uint32(0x46FFFE00))
+            flagged, unknown = self._classify_specials(w4.reshape(-1)[special], special, xyz,
+                                                       work)
+        if res is not None or cam is not None:
+            self._residuals_and_cameras(w4, work, res, cam)
+        return flagged, unknown, None
+
+    def _fused_block(self, kernels, raw: np.ndarray, xyz: np.ndarray, res: np.ndarray | None,
+                     cam: np.ndarray | None, work: _RangeWork
+                     ) -> tuple[np.ndarray, np.ndarray | None, bool | None]:
+        """:meth:`_numpy_block` in one compiled pass per block (``c3dlazy._kernels``): the
+        same values, then the same handling of the special fourth words by index."""
+        idx, w4v = work.special_buffers()
+        if self.layout.storage == "int":
+            big = raw.dtype.byteorder == ">" or (raw.dtype.byteorder == "="
+                                                 and sys.byteorder == "big")
+            count = kernels.points_int(raw, big, self.layout.scale, self.scale, xyz, res, cam,
+                                       idx)
+            return idx[:count], None, None
+        kind = _REAL_KIND[self.layout.processor]
+        count, finite, reserved = kernels.points_real(raw, kind, self.scale, xyz, res, cam,
+                                                      idx, w4v)
+        if reserved:
+            work.once("DEC_RESERVED_OPERAND",
+                      f"{reserved} VAX reserved operands in frame data read as NaN",
+                      reserved, "nan")
+        special = idx[:count]
+        flagged, unknown = self._classify_specials(w4v[:count], special, xyz, work)
+        return flagged, unknown, finite
 
     def _int_coordinates(self, raw: np.ndarray, xyz: np.ndarray, scratch: _RangeWork
                          ) -> np.ndarray:
@@ -336,14 +392,17 @@ class PointDecoder:
             np.copyto(w4, raw[..., 3])      # a byte-order conversion is bit-exact
         return w4
 
-    def _with_nonfinite(self, xyz: np.ndarray, missing: np.ndarray, work: _RangeWork
-                        ) -> np.ndarray:
+    def _with_nonfinite(self, xyz: np.ndarray, missing: np.ndarray, work: _RangeWork,
+                        finite: bool | None) -> np.ndarray:
         """``missing`` plus the points with a non-finite coordinate (reported once).
 
-        The common case is one dot product: it is finite only if every coordinate is (an
-        overflow of finite squares only sends the block to the exact test)."""
+        ``finite``: what the kernel saw (None: not known). Else the common case is one
+        dot product: it is finite only if every coordinate is (an overflow of finite
+        squares only sends the block to the exact test)."""
+        if finite:
+            return missing
         flat = xyz.reshape(-1)
-        if math.isfinite(np.dot(flat, flat)):
+        if finite is None and math.isfinite(np.dot(flat, flat)):
             return missing
         bad = np.flatnonzero(~np.isfinite(xyz).all(axis=-1))
         if not bad.size:
@@ -356,10 +415,9 @@ class PointDecoder:
         return np.union1d(missing, bad)
 
     def _residuals_and_cameras(self, w4: np.ndarray, work: _RangeWork, res: np.ndarray | None,
-                               cam: np.ndarray | None, missing: np.ndarray,
-                               unknown: np.ndarray | None) -> None:
-        """Residual (low byte x scale) and camera mask (bits 8-14) of the fourth words;
-        missing and unknown points get NaN / 0.
+                               cam: np.ndarray | None) -> None:
+        """Residual (low byte x scale) and camera mask (bits 8-14) of every fourth word
+        (missing and unknown points are fixed by index afterwards).
 
         Reals are cast to 16-bit words first (truncation; every word outside 0..32767 is
         invalid or unknown and fixed by index), then each byte of the word is read
@@ -367,13 +425,10 @@ class PointDecoder:
         word = w4 if w4.dtype == np.int16 else work.int16_words(w4)
         low, high = _BYTE_OF_WORD
         octets = word.view(np.uint8).reshape(*word.shape, 2)
-        gone = missing if unknown is None or not unknown.size else np.union1d(missing, unknown)
         if res is not None:
             np.multiply(octets[..., low], np.float32(self.scale), out=res)
-            res.reshape(-1)[gone] = np.nan
         if cam is not None:
             np.bitwise_and(octets[..., high], 0x7F, out=cam)
-            cam.reshape(-1)[gone] = 0
 
     def _keep_flagged(self, flat: np.ndarray, flagged: np.ndarray) -> None:
         """``invalid_points="keep"``: only non-finite and sentinel coordinates are missing."""
@@ -384,12 +439,12 @@ class PointDecoder:
         if bad.any():
             flat[bad] = np.nan
 
-    def _classify_specials(self, w4f: np.ndarray, idx: np.ndarray, xyz: np.ndarray,
+    def _classify_specials(self, picked: np.ndarray, idx: np.ndarray, xyz: np.ndarray,
                            work: _RangeWork) -> tuple[np.ndarray, np.ndarray]:
-        """Fourth words outside 0..32767 (C3D-FORMAT.md 5.4): (invalid index, unknown index)."""
+        """Fourth words outside 0..32767 (C3D-FORMAT.md 5.4), ``picked`` at point index
+        ``idx``: (invalid index, unknown index)."""
         if idx.size == 0:
             return idx, idx
-        picked = w4f.reshape(-1)[idx]
         bits = picked.view(np.uint32)
         if ((bits > 0x80000000) & (bits < 0xC7000100)).all():
             # the usual case: every special is negative and above -32769.0 (e.g. -1.0):
@@ -458,6 +513,14 @@ def decode_raw_analogs(layout: FrameLayout, records: np.ndarray, sink: Diagnosti
     return flat.astype(np.float32)
 
 
+def _vax_into(src: np.ndarray, out: np.ndarray) -> int:
+    """VAX reals of ``src`` (3-D, any strides) into ``out`` (C order); reserved operands."""
+    kernels = _accel.kernels()
+    if kernels is None:
+        return vax_to_ieee(src, out=out)[1]
+    return kernels.vax_3d(src, out)
+
+
 #: bytes of float32 analog output decoded per block (conversion, offset and factor in cache)
 ANALOG_BLOCK_BYTES = 1 << 18
 
@@ -508,7 +571,7 @@ def decode_analogs(layout: FrameLayout, records: np.ndarray, cal: AnalogCalibrat
             hi = min(f1, lo + step)
             blk = res[lo * S:hi * S]
             if vax:    # only the selected channels are converted, straight into the result
-                found += vax_to_ieee(src[lo:hi], out=blk)[1]
+                found += _vax_into(src[lo:hi], blk)
             else:
                 np.copyto(blk.reshape(hi - lo, S, cols), src[lo:hi], casting="unsafe")
             if fix_cols is not None:

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import CORPUS, corpus_files, corpus_id
+from decodecheck import assert_same, everything
 
 import c3dlazy
 from c3dlazy import decode, parallel
@@ -37,45 +38,14 @@ def threads(monkeypatch):
     parallel.set_decode_threads(None)
 
 
-def _everything(source, mode: str) -> tuple:
-    """Every decoded array and the diagnostics of one file, or the error it raises."""
-    try:
-        with c3dlazy.open(source, mode=mode) as f:
-            arrays = [np.asarray(getattr(f, name)) for name in
-                      ("points", "residuals", "camera_masks", "analogs")]
-            window = [f.points[f.frame_count // 3:], f.analogs[:, ::2]]
-            chunks = [(c.start, c.points, c.analogs) for c in f.iter_chunks(frames=7)]
-            verdict = f.all_points_invalid() if f.point_count else None
-            diags = [(d.code, d.severity, d.where, d.message) for d in f.diagnostics]
-        return arrays, window, chunks, verdict, diags
-    except c3dlazy.C3DError as exc:
-        return ("error", exc.code, str(exc))
-
-
-def _assert_same(a, b) -> None:
-    if isinstance(a, tuple) and a and a[0] == "error":
-        assert a == b
-        return
-    arrays_a, window_a, chunks_a, verdict_a, diags_a = a
-    arrays_b, window_b, chunks_b, verdict_b, diags_b = b
-    for x, y in zip(arrays_a + window_a, arrays_b + window_b, strict=True):
-        assert x.dtype == y.dtype and x.shape == y.shape
-        assert x.tobytes() == y.tobytes()        # bit for bit, NaN payloads included
-    assert len(chunks_a) == len(chunks_b)
-    for (s1, p1, a1), (s2, p2, a2) in zip(chunks_a, chunks_b, strict=True):
-        assert s1 == s2 and p1.tobytes() == p2.tobytes() and a1.tobytes() == a2.tobytes()
-    assert verdict_a == verdict_b
-    assert diags_a == diags_b                    # the same reports, in the same order
-
-
 @pytest.mark.skipif(not CORPUS.is_dir(), reason=f"corpus not found at {CORPUS}")
 @pytest.mark.parametrize("path", corpus_files(), ids=corpus_id)
 def test_corpus_files_decode_the_same_in_many_threads(path, threads):
     threads(1)
-    one = _everything(path, "lenient")
+    one = everything(path, "lenient")
     threads(5)
-    many = _everything(path, "lenient")
-    _assert_same(one, many)
+    many = everything(path, "lenient")
+    assert_same(one, many)
 
 
 @pytest.mark.parametrize("path", REGRESSIONS, ids=lambda p: p.name)
@@ -83,10 +53,10 @@ def test_corpus_files_decode_the_same_in_many_threads(path, threads):
 def test_hostile_inputs_decode_the_same_in_many_threads(path, mode, threads):
     data = path.read_bytes()
     threads(1)
-    one = _everything(data, mode)
+    one = everything(data, mode)
     threads(3)
-    many = _everything(data, mode)
-    _assert_same(one, many)
+    many = everything(data, mode)
+    assert_same(one, many)
 
 
 def test_a_large_read_is_split_by_default():
@@ -174,7 +144,7 @@ def test_reads_decode_in_the_calling_thread_when_no_thread_can_start(monkeypatch
     pts[rng.random((3000, 6)) < 0.1] = np.nan
     c3dlazy.write(path, points=pts, point_rate=100.0)
     threads(1)
-    expected = _everything(path, "strict")
+    expected = everything(path, "strict")
     monkeypatch.setattr(parallel, "_workers", None)       # no worker started yet
 
     def refuse(self):
@@ -182,7 +152,7 @@ def test_reads_decode_in_the_calling_thread_when_no_thread_can_start(monkeypatch
 
     monkeypatch.setattr(threading.Thread, "start", refuse)
     threads(4)
-    _assert_same(expected, _everything(path, "strict"))
+    assert_same(expected, everything(path, "strict"))
     np.testing.assert_array_equal(np.asarray(c3dlazy.open(path).points), pts)
 
 
@@ -252,8 +222,8 @@ def test_mutants_decode_the_same_in_many_threads(threads):
             data, _ = mutate.mutate(data, rng)
         mode = "strict" if i % 2 else "lenient"
         threads(1)
-        one = _everything(data, mode)
+        one = everything(data, mode)
         threads(4)
-        _assert_same(one, _everything(data, mode))
+        assert_same(one, everything(data, mode))
         with_points += one[0] != "error" and one[0][0].size > 0
     assert with_points >= 100, with_points       # most mutants still decode frames

@@ -1,0 +1,600 @@
+/*
+ * c3dlazy._kernels: optional fused decode loops (one pass per block instead of ~10 numpy
+ * passes). The numpy code in decode.py and numbers.py is the reference: every function
+ * here gives bit for bit what that path gives, and tests/test_kernels.py checks it.
+ *
+ * No numpy headers: arrays arrive through the buffer protocol. Inputs may be strided
+ * views (a field of the mapped frame records); outputs are C-contiguous. Every length is
+ * checked against the shape before a byte is touched, and loads go through memcpy (the
+ * records need not be aligned). The loops run without the GIL (decode threads).
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <stdint.h>
+#include <string.h>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_BIG_ENDIAN__
+#define HOST_BIG 1
+#else
+#define HOST_BIG 0
+#endif
+
+/* point records in the file: IEEE little-endian (Intel), IEEE big-endian (MIPS), VAX F */
+enum { KIND_IEEE_LE = 0, KIND_IEEE_BE = 1, KIND_VAX = 2 };
+
+#define NAN_BITS 0x7FC00000u
+/* 32767.0f: fourth words at or above it (as unsigned bits: negatives included) are special */
+#define W4_SPECIAL 0x46FFFE00u
+
+static inline uint32_t bswap32(uint32_t x) { return __builtin_bswap32(x); }
+static inline uint16_t bswap16(uint16_t x) { return __builtin_bswap16(x); }
+
+static inline float as_float(uint32_t u) { float f; memcpy(&f, &u, 4); return f; }
+static inline uint32_t as_bits(float f) { uint32_t u; memcpy(&u, &f, 4); return u; }
+
+/* One VAX F pattern (its 4 bytes in file order) -> IEEE float32 bits, as numbers.vax_to_ieee:
+ * the rotated pattern u = w0 << 16 | w1 read as IEEE, times 0.25; exponent 255 is
+ * (1 + f) * 2**126 (exponent field 253); exponent 0 is zero, or with the sign set a reserved
+ * operand (NaN, counted). */
+static inline uint32_t vax_bits(const char *p, Py_ssize_t *reserved)
+{
+    uint32_t x;
+    memcpy(&x, p, 4);
+#if HOST_BIG
+    x = bswap32(x);
+#endif
+    const uint32_t u = (x << 16) | (x >> 16);        /* b1 b0 b3 b2: w0 << 16 | w1 */
+    const uint32_t e = (u >> 23) & 0xFFu;
+    if (__builtin_expect(e >= 3u, 1))
+        return u - 0x01000000u;            /* exact: the quarter of a normal with exponent >= 3 */
+    if (e == 0u) {
+        if (u >= 0x80000000u) {
+            ++*reserved;
+            return NAN_BITS;
+        }
+        return 0u;                         /* zero, and "dirty zero" (fraction bits set) */
+    }
+    return as_bits(as_float(u) * 0.25f);   /* exponents 1-2: correctly rounded subnormal */
+}
+
+static inline uint32_t load_u32(const char *p, int swap)
+{
+    uint32_t u;
+    memcpy(&u, p, 4);
+    return swap ? bswap32(u) : u;
+}
+
+static inline int16_t load_i16(const char *p, int swap)
+{
+    uint16_t u;
+    memcpy(&u, p, 2);
+    if (swap)
+        u = bswap16(u);
+    return (int16_t)u;
+}
+
+/* the 16-bit residual/camera word of a real fourth word: truncation, as numpy's unsafe
+ * float32 -> int16 cast does for every value that can stay valid (-0.0, 0..32767.99);
+ * other specials are fixed by index afterwards, so they get 0 instead of an undefined cast */
+static inline uint32_t special_word(float w4)
+{
+    if (w4 > -32769.0f && w4 < 65536.0f)
+        return (uint32_t)(int32_t)w4 & 0xFFFFu;
+    return 0u;
+}
+
+typedef struct {
+    Py_buffer src, xyz, res, cam, idx, w4v;
+    int have_res, have_cam, have_w4v;
+    Py_ssize_t n, p;
+} PointArgs;
+
+static void release(PointArgs *a)
+{
+    PyBuffer_Release(&a->src);
+    PyBuffer_Release(&a->xyz);
+    if (a->have_res) PyBuffer_Release(&a->res);
+    if (a->have_cam) PyBuffer_Release(&a->cam);
+    PyBuffer_Release(&a->idx);
+    if (a->have_w4v) PyBuffer_Release(&a->w4v);
+}
+
+/* an output: C-contiguous, writable, at least `need` bytes */
+static int get_out(PyObject *obj, Py_buffer *view, Py_ssize_t need, const char *name)
+{
+    if (PyObject_GetBuffer(obj, view, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS) < 0)
+        return -1;
+    if (view->len < need) {
+        PyErr_Format(PyExc_ValueError, "%s holds %zd bytes, the block needs %zd",
+                     name, view->len, need);
+        PyBuffer_Release(view);
+        return -1;
+    }
+    return 0;
+}
+
+/* optional output: None means not wanted */
+static int get_opt(PyObject *obj, Py_buffer *view, Py_ssize_t need, const char *name, int *have)
+{
+    *have = 0;
+    if (obj == Py_None)
+        return 0;
+    if (get_out(obj, view, need, name) < 0)
+        return -1;
+    *have = 1;
+    return 0;
+}
+
+/* the records: (n, P, 4) of `item`-byte words, any strides (a field of the frame records) */
+static int get_records(PyObject *obj, Py_buffer *view, Py_ssize_t item)
+{
+    if (PyObject_GetBuffer(obj, view, PyBUF_STRIDES) < 0)
+        return -1;
+    if (view->ndim != 3 || view->itemsize != item || view->shape[2] != 4) {
+        PyErr_Format(PyExc_ValueError, "records must be (n, P, 4) of %zd-byte words", item);
+        PyBuffer_Release(view);
+        return -1;
+    }
+    return 0;
+}
+
+static int get_point_args(PointArgs *a, PyObject *src, Py_ssize_t item, PyObject *xyz,
+                          PyObject *res, PyObject *cam, PyObject *idx, PyObject *w4v)
+{
+    memset(a, 0, sizeof *a);
+    if (get_records(src, &a->src, item) < 0)
+        return -1;
+    a->n = a->src.shape[0];
+    a->p = a->src.shape[1];
+    Py_ssize_t np_ = a->n * a->p;
+    if (get_out(xyz, &a->xyz, np_ * 12, "xyz") < 0)
+        goto fail_src;
+    if (get_opt(res, &a->res, np_ * 4, "res", &a->have_res) < 0)
+        goto fail_xyz;
+    if (get_opt(cam, &a->cam, np_, "cam", &a->have_cam) < 0)
+        goto fail_res;
+    if (get_out(idx, &a->idx, np_ * 8, "idx") < 0)
+        goto fail_cam;
+    if (get_opt(w4v, &a->w4v, np_ * 4, "w4v", &a->have_w4v) < 0)
+        goto fail_idx;
+    return 0;
+fail_idx:
+    PyBuffer_Release(&a->idx);
+fail_cam:
+    if (a->have_cam) PyBuffer_Release(&a->cam);
+fail_res:
+    if (a->have_res) PyBuffer_Release(&a->res);
+fail_xyz:
+    PyBuffer_Release(&a->xyz);
+fail_src:
+    PyBuffer_Release(&a->src);
+    return -1;
+}
+
+typedef struct {
+    Py_ssize_t special, reserved;
+    uint32_t nonfinite;
+} RealResult;
+
+/* points of one frame are done in runs of at most RUN: a pass that converts the words
+ * (branch-free, so the compiler vectorises it), then one over the fourth words */
+#define RUN 256
+
+static inline uint32_t exp_all_ones(uint32_t w) { return (w & 0x7F800000u) == 0x7F800000u; }
+
+/* the words of `m` point records from `pt` (records `ps` bytes apart, words `ws` apart):
+ * X, Y, Z into xyz, the fourth words into t; returns whether any VAX pattern had an
+ * exponent below 3 (zero, subnormal, reserved: the caller redoes the run exactly) */
+static inline __attribute__((always_inline)) uint32_t
+load_word(const char *p, int kind, int swap, uint32_t *rare)
+{
+    uint32_t w;
+    memcpy(&w, p, 4);
+    if (kind == KIND_VAX) {
+#if HOST_BIG
+        w = bswap32(w);
+#endif
+        w = (w << 16) | (w >> 16);
+        const uint32_t e = (w >> 23) & 0xFFu;
+        if (e == 0u && w < 0x80000000u)
+            return 0u;                       /* zero: common, and exact */
+        *rare |= e < 3u;
+        return w - 0x01000000u;
+    }
+    return swap ? bswap32(w) : w;
+}
+
+static inline __attribute__((always_inline)) uint32_t
+convert_run(const char *pt, Py_ssize_t m, const Py_ssize_t ps, const Py_ssize_t ws, int kind,
+            uint32_t *restrict xyz, uint32_t *restrict t, uint32_t *nonfinite)
+{
+    const int swap = (kind == KIND_IEEE_BE) != HOST_BIG;
+    uint32_t rare = 0, nf = 0;
+    for (Py_ssize_t j = 0; j < m; ++j) {
+        const char *q = pt + j * ps;
+        const uint32_t x = load_word(q, kind, swap, &rare);
+        const uint32_t y = load_word(q + ws, kind, swap, &rare);
+        const uint32_t z = load_word(q + 2 * ws, kind, swap, &rare);
+        t[j] = load_word(q + 3 * ws, kind, swap, &rare);
+        xyz[3 * j] = x;
+        xyz[3 * j + 1] = y;
+        xyz[3 * j + 2] = z;
+        nf |= exp_all_ones(x) | exp_all_ones(y) | exp_all_ones(z);
+    }
+    *nonfinite |= nf;
+    return rare;
+}
+
+/* residuals and cameras of the fourth words t[0..m) (res/cam point at the run's first
+ * point); returns whether any is special. Standard words are 0 <= w4 < 32767, so the cast
+ * is exact truncation; the specials are cast as 0 here and done by fourth_words_special */
+static inline uint32_t fourth_words_plain(const uint32_t *restrict t, Py_ssize_t m,
+                                          float res_scale, float *restrict res,
+                                          uint8_t *restrict cam)
+{
+    uint32_t specials = 0;
+    for (Py_ssize_t j = 0; j < m; ++j)
+        specials |= t[j] >= W4_SPECIAL;
+    if (res)
+        for (Py_ssize_t j = 0; j < m; ++j) {
+            const uint32_t word = (uint32_t)(int32_t)(t[j] >= W4_SPECIAL ? 0.0f : as_float(t[j]));
+            res[j] = (float)(word & 0xFFu) * res_scale;
+        }
+    if (cam)
+        for (Py_ssize_t j = 0; j < m; ++j) {
+            const uint32_t word = (uint32_t)(int32_t)(t[j] >= W4_SPECIAL ? 0.0f : as_float(t[j]));
+            cam[j] = (uint8_t)((word >> 8) & 0x7Fu);
+        }
+    return specials;
+}
+
+/* the special fourth words of t[0..m) (points k0..): their index and value, and the
+ * residual and camera bits of those that can stay valid */
+static void fourth_words_special(const uint32_t *t, Py_ssize_t m, Py_ssize_t k0,
+                                 float res_scale, float *res, uint8_t *cam, int64_t *idx,
+                                 float *w4v, RealResult *r)
+{
+    for (Py_ssize_t j = 0; j < m; ++j) {
+        if (t[j] < W4_SPECIAL)
+            continue;
+        const float w4 = as_float(t[j]);
+        const uint32_t word = special_word(w4);
+        if (res) res[k0 + j] = (float)(word & 0xFFu) * res_scale;
+        if (cam) cam[k0 + j] = (uint8_t)((word >> 8) & 0x7Fu);
+        idx[r->special] = k0 + j;
+        w4v[r->special] = w4;
+        ++r->special;
+    }
+}
+
+#if defined(__SSE2__)
+/* one 16-byte point record (x, y, z, w words) as native words of its kind */
+static inline __attribute__((always_inline)) __m128i
+simd_word(__m128i v, int kind, __m128i *rare)
+{
+    if (kind == KIND_VAX) {
+        /* zero (exponent 0, sign 0: 0.0, fraction bits or not) is common (missing
+         * points, residual 0); exponents 1-2 and reserved operands are rare */
+        v = _mm_or_si128(_mm_slli_epi32(v, 16), _mm_srli_epi32(v, 16));
+        const __m128i e = _mm_and_si128(_mm_srli_epi32(v, 23), _mm_set1_epi32(0xFF));
+        const __m128i zero = _mm_cmpeq_epi32(e, _mm_setzero_si128());
+        const __m128i odd = _mm_or_si128(
+            _mm_andnot_si128(zero, _mm_cmplt_epi32(e, _mm_set1_epi32(3))),
+            _mm_and_si128(zero, _mm_cmplt_epi32(v, _mm_setzero_si128())));
+        *rare = _mm_or_si128(*rare, odd);
+        return _mm_andnot_si128(zero, _mm_sub_epi32(v, _mm_set1_epi32(0x01000000)));
+    }
+    if ((kind == KIND_IEEE_BE) != HOST_BIG) {     /* byte swap of each 32-bit word */
+        const __m128i m = _mm_set1_epi32(0x00FF00FF);
+        v = _mm_or_si128(_mm_slli_epi32(v, 16), _mm_srli_epi32(v, 16));
+        return _mm_or_si128(_mm_slli_epi32(_mm_and_si128(v, m), 8),
+                            _mm_and_si128(_mm_srli_epi32(v, 8), m));
+    }
+    return v;
+}
+
+static inline __m128i nonfinite_mask(__m128 v)
+{
+    const __m128i e = _mm_set1_epi32(0x7F800000);
+    return _mm_cmpeq_epi32(_mm_and_si128(_mm_castps_si128(v), e), e);
+}
+
+/* convert_run for 16-byte records of 4-byte words, four points at a time: X, Y, Z go out
+ * as three vectors (x0 y0 z0 x1 | y1 z1 x2 y2 | z2 x3 y3 z3), the fourth words as one */
+/* residuals and cameras of four fourth words; returns the mask of the special ones (cast
+ * as 0 here, done by fourth_words_special) */
+static inline __m128i simd_res_cam(__m128 w, __m128 scale, float *res, uint8_t *cam)
+{
+    const __m128i b = _mm_castps_si128(w);
+    const __m128i sp = _mm_or_si128(_mm_cmplt_epi32(b, _mm_setzero_si128()),
+                                    _mm_cmpgt_epi32(b, _mm_set1_epi32(W4_SPECIAL - 1)));
+    const __m128i word = _mm_cvttps_epi32(_mm_andnot_ps(_mm_castsi128_ps(sp), w));
+    if (res)
+        _mm_storeu_ps(res, _mm_mul_ps(_mm_cvtepi32_ps(_mm_and_si128(word, _mm_set1_epi32(0xFF))),
+                                      scale));
+    if (cam) {
+        const __m128i c = _mm_and_si128(_mm_srli_epi32(word, 8), _mm_set1_epi32(0x7F));
+        const int packed = _mm_cvtsi128_si32(_mm_packus_epi16(_mm_packs_epi32(c, c), c));
+        memcpy(cam, &packed, 4);
+    }
+    return sp;
+}
+
+static inline __attribute__((always_inline)) uint32_t
+convert_run_simd(const char *pt, Py_ssize_t m, int kind, uint32_t *restrict xyz,
+                 uint32_t *restrict t, uint32_t *nonfinite, float res_scale, float *res,
+                 uint8_t *cam, uint32_t *special)
+{
+    __m128i rare = _mm_setzero_si128(), nf = _mm_setzero_si128(), sp = _mm_setzero_si128();
+    const __m128 scale = _mm_set1_ps(res_scale);
+    Py_ssize_t j = 0;
+    for (; j + 4 <= m; j += 4) {
+        const char *q = pt + 16 * j;
+        const __m128 p0 = _mm_castsi128_ps(simd_word(_mm_loadu_si128((const __m128i *)q), kind, &rare));
+        const __m128 p1 = _mm_castsi128_ps(simd_word(_mm_loadu_si128((const __m128i *)(q + 16)), kind, &rare));
+        const __m128 p2 = _mm_castsi128_ps(simd_word(_mm_loadu_si128((const __m128i *)(q + 32)), kind, &rare));
+        const __m128 p3 = _mm_castsi128_ps(simd_word(_mm_loadu_si128((const __m128i *)(q + 48)), kind, &rare));
+        const __m128 zx01 = _mm_shuffle_ps(p0, p1, _MM_SHUFFLE(0, 0, 2, 2));
+        const __m128 o0 = _mm_shuffle_ps(p0, zx01, _MM_SHUFFLE(2, 0, 1, 0));
+        const __m128 o1 = _mm_shuffle_ps(p1, p2, _MM_SHUFFLE(1, 0, 2, 1));
+        const __m128 zx23 = _mm_shuffle_ps(p2, p3, _MM_SHUFFLE(0, 0, 2, 2));
+        const __m128 o2 = _mm_shuffle_ps(zx23, p3, _MM_SHUFFLE(2, 1, 2, 0));
+        const __m128 w = _mm_movehl_ps(_mm_unpackhi_ps(p2, p3), _mm_unpackhi_ps(p0, p1));
+        _mm_storeu_ps((float *)(xyz + 3 * j), o0);
+        _mm_storeu_ps((float *)(xyz + 3 * j + 4), o1);
+        _mm_storeu_ps((float *)(xyz + 3 * j + 8), o2);
+        _mm_storeu_ps((float *)(t + j), w);
+        sp = _mm_or_si128(sp, simd_res_cam(w, scale, res ? res + j : NULL, cam ? cam + j : NULL));
+        nf = _mm_or_si128(nf, _mm_or_si128(nonfinite_mask(o0),
+                                           _mm_or_si128(nonfinite_mask(o1), nonfinite_mask(o2))));
+    }
+    uint32_t r = (uint32_t)_mm_movemask_epi8(rare) != 0;
+    *nonfinite |= (uint32_t)_mm_movemask_epi8(nf) != 0;
+    *special = (uint32_t)_mm_movemask_epi8(sp) != 0;
+    if (j < m) {
+        r |= convert_run(pt + 16 * j, m - j, 16, 4, kind, xyz + 3 * j, t + j, nonfinite);
+        *special |= fourth_words_plain(t + j, m - j, res_scale, res ? res + j : NULL,
+                                       cam ? cam + j : NULL);
+    }
+    return r;
+}
+#endif
+
+/* a run again, one word at a time, with the exact VAX rule (rare patterns only) */
+static void vax_run_exact(const char *pt, Py_ssize_t m, Py_ssize_t ps, Py_ssize_t ws,
+                          uint32_t *xyz, uint32_t *t, RealResult *r)
+{
+    for (Py_ssize_t j = 0; j < m; ++j) {
+        uint32_t w[4];
+        for (int c = 0; c < 4; ++c)
+            w[c] = vax_bits(pt + j * ps + c * ws, &r->reserved);
+        xyz[3 * j] = w[0];
+        xyz[3 * j + 1] = w[1];
+        xyz[3 * j + 2] = w[2];
+        t[j] = w[3];
+        r->nonfinite |= exp_all_ones(w[0]) | exp_all_ones(w[1]) | exp_all_ones(w[2]);
+    }
+}
+
+static inline __attribute__((always_inline)) void
+real_loop_ws(const PointArgs *a, int kind, float res_scale, const Py_ssize_t ps,
+             const Py_ssize_t ws, RealResult *r)
+{
+    uint32_t *xyz = a->xyz.buf;
+    float *res = a->have_res ? a->res.buf : NULL;
+    uint8_t *cam = a->have_cam ? a->cam.buf : NULL;
+    uint32_t t[RUN];
+    for (Py_ssize_t f = 0; f < a->n; ++f) {
+        const char *rec = (const char *)a->src.buf + f * a->src.strides[0];
+        for (Py_ssize_t j0 = 0; j0 < a->p; j0 += RUN) {
+            const Py_ssize_t m = a->p - j0 < RUN ? a->p - j0 : RUN;
+            const Py_ssize_t k0 = f * a->p + j0;
+            const char *pt = rec + j0 * ps;
+            float *res_k = res ? res + k0 : NULL;
+            uint8_t *cam_k = cam ? cam + k0 : NULL;
+            uint32_t rare, special;
+#if defined(__SSE2__)
+            if (ps == 16 && ws == 4) {
+                rare = convert_run_simd(pt, m, kind, xyz + 3 * k0, t, &r->nonfinite, res_scale,
+                                        res_k, cam_k, &special);
+            } else
+#endif
+            {
+                rare = convert_run(pt, m, ps, ws, kind, xyz + 3 * k0, t, &r->nonfinite);
+                special = fourth_words_plain(t, m, res_scale, res_k, cam_k);
+            }
+            if (rare) {     /* exact VAX words; the residuals and cameras again from them */
+                vax_run_exact(pt, m, ps, ws, xyz + 3 * k0, t, r);
+                special = fourth_words_plain(t, m, res_scale, res_k, cam_k);
+            }
+            if (special)
+                fourth_words_special(t, m, k0, res_scale, res, cam, a->idx.buf, a->w4v.buf, r);
+        }
+    }
+}
+
+static RealResult real_loop(const PointArgs *a, int kind, float res_scale)
+{
+    RealResult r = {0, 0, 0};
+    const Py_ssize_t ps = a->src.strides[1], ws = a->src.strides[2];
+    if (ps == 16 && ws == 4) {      /* the layout of every file: constants, vector code */
+        if (kind == KIND_IEEE_LE)
+            real_loop_ws(a, KIND_IEEE_LE, res_scale, 16, 4, &r);
+        else if (kind == KIND_IEEE_BE)
+            real_loop_ws(a, KIND_IEEE_BE, res_scale, 16, 4, &r);
+        else
+            real_loop_ws(a, KIND_VAX, res_scale, 16, 4, &r);
+    } else {
+        real_loop_ws(a, kind, res_scale, ps, ws, &r);
+    }
+    return r;
+}
+
+PyDoc_STRVAR(points_real_doc,
+"points_real(src, kind, res_scale, xyz, res, cam, idx, w4v) -> (n_special, finite, reserved)\n\n"
+"Real point records (n, P, 4) -> X, Y, Z words converted into xyz (n*P*3 float32), the\n"
+"residual and camera mask of every fourth word (res/cam may be None), and the index and\n"
+"value of every special fourth word (outside 0 <= w4 < 32767) into idx (int64) and w4v.\n"
+"kind: 0 IEEE little-endian, 1 IEEE big-endian, 2 VAX F. finite: no coordinate is inf\n"
+"or NaN. reserved: VAX reserved operands (read as NaN).");
+
+static PyObject *points_real(PyObject *self, PyObject *args)
+{
+    PyObject *src, *xyz, *res, *cam, *idx, *w4v;
+    int kind;
+    float res_scale;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OifOOOOO", &src, &kind, &res_scale, &xyz, &res, &cam,
+                          &idx, &w4v))
+        return NULL;
+    if (kind < KIND_IEEE_LE || kind > KIND_VAX) {
+        PyErr_SetString(PyExc_ValueError, "kind must be 0, 1 or 2");
+        return NULL;
+    }
+    if (w4v == Py_None) {
+        PyErr_SetString(PyExc_ValueError, "w4v is required for real records");
+        return NULL;
+    }
+    PointArgs a;
+    if (get_point_args(&a, src, 4, xyz, res, cam, idx, w4v) < 0)
+        return NULL;
+    RealResult r;
+    Py_BEGIN_ALLOW_THREADS
+    r = real_loop(&a, kind, res_scale);
+    Py_END_ALLOW_THREADS
+    release(&a);
+    return Py_BuildValue("(nOn)", r.special, r.nonfinite ? Py_False : Py_True, r.reserved);
+}
+
+static inline __attribute__((always_inline)) Py_ssize_t
+int_loop_ws(const PointArgs *a, int swap, float scale, float res_scale, const Py_ssize_t ps,
+            const Py_ssize_t ws)
+{
+    float *xyz = a->xyz.buf;
+    float *res = a->have_res ? a->res.buf : NULL;
+    uint8_t *cam = a->have_cam ? a->cam.buf : NULL;
+    int64_t *idx = a->idx.buf;
+    Py_ssize_t special = 0;
+    for (Py_ssize_t f = 0; f < a->n; ++f) {
+        const char *rec = (const char *)a->src.buf + f * a->src.strides[0];
+        const Py_ssize_t k0 = f * a->p;
+        uint32_t flagged = 0;
+        for (Py_ssize_t j = 0; j < a->p; ++j) {
+            const char *pt = rec + j * ps;
+            const Py_ssize_t k = k0 + j;
+            xyz[3 * k] = (float)load_i16(pt, swap) * scale;
+            xyz[3 * k + 1] = (float)load_i16(pt + ws, swap) * scale;
+            xyz[3 * k + 2] = (float)load_i16(pt + 2 * ws, swap) * scale;
+            const uint16_t word = (uint16_t)load_i16(pt + 3 * ws, swap);
+            flagged |= word >> 15;
+            if (res) res[k] = (float)(word & 0xFFu) * res_scale;
+            if (cam) cam[k] = (uint8_t)((word >> 8) & 0x7Fu);
+        }
+        if (!flagged)
+            continue;
+        for (Py_ssize_t j = 0; j < a->p; ++j)      /* negative fourth words: invalid */
+            if (load_i16(rec + j * ps + 3 * ws, swap) < 0)
+                idx[special++] = k0 + j;
+    }
+    return special;
+}
+
+static Py_ssize_t int_loop(const PointArgs *a, int big, float scale, float res_scale)
+{
+    const int swap = big != HOST_BIG;
+    const Py_ssize_t ps = a->src.strides[1], ws = a->src.strides[2];
+    if (ps == 8 && ws == 2)         /* the layout of every file: constants, vector code */
+        return swap ? int_loop_ws(a, 1, scale, res_scale, 8, 2)
+                    : int_loop_ws(a, 0, scale, res_scale, 8, 2);
+    return int_loop_ws(a, swap, scale, res_scale, ps, ws);
+}
+
+PyDoc_STRVAR(points_int_doc,
+"points_int(src, big_endian, scale, res_scale, xyz, res, cam, idx) -> n_flagged\n\n"
+"Integer point records (n, P, 4) of int16 -> X, Y, Z times scale (float32) into xyz, the\n"
+"residual and camera mask of every fourth word (res/cam may be None), and the index of\n"
+"every negative (invalid) fourth word into idx (int64).");
+
+static PyObject *points_int(PyObject *self, PyObject *args)
+{
+    PyObject *src, *xyz, *res, *cam, *idx;
+    int big;
+    float scale, res_scale;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OpffOOOO", &src, &big, &scale, &res_scale, &xyz, &res,
+                          &cam, &idx))
+        return NULL;
+    PointArgs a;
+    if (get_point_args(&a, src, 2, xyz, res, cam, idx, Py_None) < 0)
+        return NULL;
+    Py_ssize_t special;
+    Py_BEGIN_ALLOW_THREADS
+    special = int_loop(&a, big, scale, res_scale);
+    Py_END_ALLOW_THREADS
+    release(&a);
+    return PyLong_FromSsize_t(special);
+}
+
+static Py_ssize_t vax_loop(const Py_buffer *s, uint32_t *out)
+{
+    Py_ssize_t reserved = 0, k = 0;
+    for (Py_ssize_t i = 0; i < s->shape[0]; ++i) {
+        const char *a = (const char *)s->buf + i * s->strides[0];
+        for (Py_ssize_t j = 0; j < s->shape[1]; ++j) {
+            const char *b = a + j * s->strides[1];
+            for (Py_ssize_t c = 0; c < s->shape[2]; ++c)
+                out[k++] = vax_bits(b + c * s->strides[2], &reserved);
+        }
+    }
+    return reserved;
+}
+
+PyDoc_STRVAR(vax_3d_doc,
+"vax_3d(src, out) -> n_reserved\n\n"
+"VAX F reals of a 3-D array of 4-byte items (any strides) -> IEEE float32 into out\n"
+"(C-contiguous, src's size), in C order; reserved operands become NaN and are counted.");
+
+static PyObject *vax_3d(PyObject *self, PyObject *args)
+{
+    PyObject *src, *out;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OO", &src, &out))
+        return NULL;
+    Py_buffer s, o;
+    if (PyObject_GetBuffer(src, &s, PyBUF_STRIDES) < 0)
+        return NULL;
+    if (s.ndim != 3 || s.itemsize != 4) {
+        PyErr_SetString(PyExc_ValueError, "src must be 3-D of 4-byte items");
+        PyBuffer_Release(&s);
+        return NULL;
+    }
+    if (get_out(out, &o, s.shape[0] * s.shape[1] * s.shape[2] * 4, "out") < 0) {
+        PyBuffer_Release(&s);
+        return NULL;
+    }
+    Py_ssize_t reserved;
+    Py_BEGIN_ALLOW_THREADS
+    reserved = vax_loop(&s, o.buf);
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&o);
+    PyBuffer_Release(&s);
+    return PyLong_FromSsize_t(reserved);
+}
+
+static PyMethodDef methods[] = {
+    {"points_real", points_real, METH_VARARGS, points_real_doc},
+    {"points_int", points_int, METH_VARARGS, points_int_doc},
+    {"vax_3d", vax_3d, METH_VARARGS, vax_3d_doc},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "c3dlazy._kernels",
+    "Fused decode loops; the numpy path in c3dlazy.decode is the reference.", -1, methods,
+    NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__kernels(void) { return PyModule_Create(&module); }

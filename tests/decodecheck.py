@@ -1,0 +1,40 @@
+"""Everything a file decodes to, for tests that compare two ways of decoding it (threads,
+compiled kernels): values bit for bit, diagnostics in order, verdicts and errors."""
+
+from __future__ import annotations
+
+import numpy as np
+
+import c3dlazy
+
+
+def everything(source, mode: str) -> tuple:
+    """Every decoded array and the diagnostics of one file, or the error it raises."""
+    try:
+        with c3dlazy.open(source, mode=mode) as f:
+            arrays = [np.asarray(getattr(f, name)) for name in
+                      ("points", "residuals", "camera_masks", "analogs")]
+            window = [f.points[f.frame_count // 3:], f.analogs[:, ::2]]
+            chunks = [(c.start, c.points, c.analogs) for c in f.iter_chunks(frames=7)]
+            verdict = f.all_points_invalid() if f.point_count else None
+            diags = [(d.code, d.severity, d.where, d.message) for d in f.diagnostics]
+        return arrays, window, chunks, verdict, diags
+    except c3dlazy.C3DError as exc:
+        return ("error", exc.code, str(exc))
+
+
+def assert_same(a, b) -> None:
+    """Two results of :func:`everything` are the same, bit for bit (NaN payloads too)."""
+    if isinstance(a, tuple) and a and a[0] == "error":
+        assert a == b
+        return
+    arrays_a, window_a, chunks_a, verdict_a, diags_a = a
+    arrays_b, window_b, chunks_b, verdict_b, diags_b = b
+    for x, y in zip(arrays_a + window_a, arrays_b + window_b, strict=True):
+        assert x.dtype == y.dtype and x.shape == y.shape
+        assert x.tobytes() == y.tobytes()        # bit for bit, NaN payloads included
+    assert len(chunks_a) == len(chunks_b)
+    for (s1, p1, a1), (s2, p2, a2) in zip(chunks_a, chunks_b, strict=True):
+        assert s1 == s2 and p1.tobytes() == p2.tobytes() and a1.tobytes() == a2.tobytes()
+    assert verdict_a == verdict_b
+    assert diags_a == diags_b                    # the same reports, in the same order
