@@ -38,7 +38,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))   # this checkout's c3dlazy, also when run as a script
 
 import c3dlazy  # noqa: E402
-from c3dlazy import parallel  # noqa: E402
+from c3dlazy import _accel, parallel  # noqa: E402
 
 KINDS = ("intel-float", "intel-int", "mips-float", "mips-int", "dec-float", "dec-int")
 PEERS = ("ezc3d", "c3d", "sqzc3d")
@@ -102,6 +102,15 @@ def _one_thread(fn):
         return fn()
     finally:
         parallel.set_decode_threads(None)
+
+
+def _numpy_path(fn):
+    """``fn`` with the numpy decode path (the reference) instead of the compiled kernels."""
+    previous = _accel.use_kernels(False)
+    try:
+        return fn()
+    finally:
+        _accel.use_kernels(previous)
 
 
 def _mapped_records(path: Path, f: c3dlazy.C3DFile, lo: int = 0, n: int | None = None
@@ -183,10 +192,22 @@ def run_local(path: Path, repeat: int) -> dict[str, float]:
                         repeat)
             ratios.append(c / b)
         r["win_start"], r["win_mid"], r["win_end"] = ratios
+        def whole():
+            return np.asarray(f.points), np.asarray(f.analogs)
+
+        def stream():
+            return [None for _ in f.iter_chunks()]
+
         base, read_all, pts, ana = best([
-            lambda: baseline(path, f),
-            lambda: (np.asarray(f.points), np.asarray(f.analogs)),
+            lambda: baseline(path, f), whole,
             lambda: np.asarray(f.points), lambda: np.asarray(f.analogs)], repeat)
+        r["kernels"] = _accel.kernels() is not None
+        if r["kernels"]:      # the numpy path (the reference) in the same run
+            b, k_all, np_all, k_stream, np_stream = best([
+                lambda: baseline(path, f), whole, lambda: _numpy_path(whole), stream,
+                lambda: _numpy_path(stream)], repeat)
+            r["numpy_read_all"], r["numpy_read_vs_kernels"] = np_all / b, np_all / k_all
+            r["numpy_stream"], r["numpy_stream_vs_kernels"] = np_stream / b, np_stream / k_stream
         # what the second core gives: the same read with decoding kept in one thread
         (one_thread,) = best([lambda: _one_thread(
             lambda: (np.asarray(f.points), np.asarray(f.analogs)))], repeat)
@@ -211,8 +232,7 @@ def run_local(path: Path, repeat: int) -> dict[str, float]:
         into = _into(f, repeat)
         r["into_ratio"] = into / base
         r["into_gbs"] = file_bytes / into / 1e9
-        b, c = best([lambda: baseline(path, f), lambda: [None for _ in f.iter_chunks()]],
-                    repeat)
+        b, c = best([lambda: baseline(path, f), stream], repeat)
         r["stream"] = c / b
     # the same header and parameter section in front of 10 GB (sparse: no disk used)
     sparse = path.with_name(path.stem + "-sparse10g.c3d")
@@ -326,6 +346,12 @@ def report(kind: str, path: Path, repeat: int, peers: list[str], fresh_repeat: i
     print(f"  read all (points + analogs)       {r['read_all']:.2f}x")
     print(f"  read all in one thread / in {r['threads']:.0f} (the default)  "
           f"{r['one_thread_vs_default']:.2f}")
+    if r["kernels"]:
+        print(f"  numpy path (no kernels): read all {r['numpy_read_all']:.2f}x, stream "
+              f"{r['numpy_stream']:.2f}x; over the kernels: {r['numpy_read_vs_kernels']:.2f} / "
+              f"{r['numpy_stream_vs_kernels']:.2f}")
+    else:
+        print("  decode loops: numpy (c3dlazy._kernels not built or disabled)")
     print(f"  into out= buffers, re-read        {r['into_ratio']:.2f}x  "
           f"{r['into_gbs']:.2f} GB/s of file bytes")
     print(f"  1000-frame window start/mid/end   {r['win_start']:.2f} / {r['win_mid']:.2f} / "

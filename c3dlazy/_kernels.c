@@ -60,6 +60,24 @@ static inline uint32_t vax_bits(const char *p, Py_ssize_t *reserved)
     return as_bits(as_float(u) * 0.25f);   /* exponents 1-2: correctly rounded subnormal */
 }
 
+/* The hardware prefetcher loses track of a block read out of every frame record (the
+ * analog block, or the points, with the rest of the record skipped): without these hints
+ * a strided VAX conversion ran at a quarter of numpy's strided copy (12 ms against 2.8 ms
+ * for the analogs of a 96 MB file); with them 3.7 ms. */
+#define PREFETCH_BYTES 16384
+
+static inline Py_ssize_t frames_ahead(Py_ssize_t block_bytes)
+{
+    Py_ssize_t n = PREFETCH_BYTES / (block_bytes > 0 ? block_bytes : 1);
+    return n > 0 ? n : 1;
+}
+
+static inline void prefetch_span(const char *p, Py_ssize_t bytes)
+{
+    for (Py_ssize_t b = 0; b < bytes; b += 64)
+        __builtin_prefetch(p + b);
+}
+
 static inline uint32_t load_u32(const char *p, int swap)
 {
     uint32_t u;
@@ -387,8 +405,11 @@ real_loop_ws(const PointArgs *a, int kind, float res_scale, const Py_ssize_t ps,
     float *res = a->have_res ? a->res.buf : NULL;
     uint8_t *cam = a->have_cam ? a->cam.buf : NULL;
     uint32_t t[RUN];
+    const Py_ssize_t span = a->p * ps, ahead = frames_ahead(span);
     for (Py_ssize_t f = 0; f < a->n; ++f) {
         const char *rec = (const char *)a->src.buf + f * a->src.strides[0];
+        if (f + ahead < a->n && ps > 0)
+            prefetch_span(rec + ahead * a->src.strides[0], span);
         for (Py_ssize_t j0 = 0; j0 < a->p; j0 += RUN) {
             const Py_ssize_t m = a->p - j0 < RUN ? a->p - j0 : RUN;
             const Py_ssize_t k0 = f * a->p + j0;
@@ -478,8 +499,11 @@ int_loop_ws(const PointArgs *a, int swap, float scale, float res_scale, const Py
     uint8_t *cam = a->have_cam ? a->cam.buf : NULL;
     int64_t *idx = a->idx.buf;
     Py_ssize_t special = 0;
+    const Py_ssize_t span = a->p * ps, ahead = frames_ahead(span);
     for (Py_ssize_t f = 0; f < a->n; ++f) {
         const char *rec = (const char *)a->src.buf + f * a->src.strides[0];
+        if (f + ahead < a->n && ps > 0)
+            prefetch_span(rec + ahead * a->src.strides[0], span);
         const Py_ssize_t k0 = f * a->p;
         uint32_t flagged = 0;
         for (Py_ssize_t j = 0; j < a->p; ++j) {
@@ -538,15 +562,53 @@ static PyObject *points_int(PyObject *self, PyObject *args)
     return PyLong_FromSsize_t(special);
 }
 
+/* m VAX words at p (contiguous) -> IEEE bits at out; four at a time where SSE2 is, each
+ * vector with a rare pattern (exponent 1-2, reserved operand) redone word by word */
+static Py_ssize_t vax_row(const char *p, Py_ssize_t m, uint32_t *out)
+{
+    Py_ssize_t reserved = 0, c = 0;
+#if defined(__SSE2__)
+    for (; c + 4 <= m; c += 4) {
+        __m128i rare = _mm_setzero_si128();
+        const __m128i v = simd_word(_mm_loadu_si128((const __m128i *)(p + 4 * c)), KIND_VAX,
+                                    &rare);
+        if (__builtin_expect(_mm_movemask_epi8(rare) != 0, 0)) {
+            for (int i = 0; i < 4; ++i)
+                out[c + i] = vax_bits(p + 4 * (c + i), &reserved);
+        } else {
+            _mm_storeu_si128((__m128i *)(out + c), v);
+        }
+    }
+#endif
+    for (; c < m; ++c)
+        out[c] = vax_bits(p + 4 * c, &reserved);
+    return reserved;
+}
+
 static Py_ssize_t vax_loop(const Py_buffer *s, uint32_t *out)
 {
     Py_ssize_t reserved = 0, k = 0;
-    for (Py_ssize_t i = 0; i < s->shape[0]; ++i) {
-        const char *a = (const char *)s->buf + i * s->strides[0];
-        for (Py_ssize_t j = 0; j < s->shape[1]; ++j) {
-            const char *b = a + j * s->strides[1];
-            for (Py_ssize_t c = 0; c < s->shape[2]; ++c)
-                out[k++] = vax_bits(b + c * s->strides[2], &reserved);
+    const Py_ssize_t n0 = s->shape[0], n1 = s->shape[1], m = s->shape[2];
+    const Py_ssize_t s0 = s->strides[0], s1 = s->strides[1], s2 = s->strides[2];
+    const char *base = s->buf;
+    if (s2 == 4 && s1 == 4 * m) {       /* rows contiguous: one run per outer index */
+        const Py_ssize_t ahead = frames_ahead(4 * n1 * m);
+        for (Py_ssize_t i = 0; i < n0; ++i, k += n1 * m) {
+            if (i + ahead < n0)
+                prefetch_span(base + (i + ahead) * s0, 4 * n1 * m);
+            reserved += vax_row(base + i * s0, n1 * m, out + k);
+        }
+        return reserved;
+    }
+    for (Py_ssize_t i = 0; i < n0; ++i) {
+        for (Py_ssize_t j = 0; j < n1; ++j, k += m) {
+            const char *b = base + i * s0 + j * s1;
+            if (s2 == 4) {
+                reserved += vax_row(b, m, out + k);
+                continue;
+            }
+            for (Py_ssize_t c = 0; c < m; ++c)
+                out[k + c] = vax_bits(b + c * s2, &reserved);
         }
     }
     return reserved;
