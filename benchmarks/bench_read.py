@@ -23,6 +23,7 @@ import pytest
 from compare import baseline, baseline_open, best, make_file
 
 import c3dlazy
+from c3dlazy import _accel
 
 pytest.importorskip("pytest_benchmark")
 
@@ -44,6 +45,9 @@ LIMITS = {
                "dec-float": 1.0, "dec-int": 0.8},
     "into": {"intel-float": 0.7, "intel-int": 0.4, "mips-float": 0.8, "mips-int": 0.45,
              "dec-float": 0.6, "dec-int": 0.4},
+    # the kernels' time over the numpy path's, same task (c3dlazy._kernels, when built)
+    "kernel_read_all": 1.0,
+    "kernel_stream": 0.95,
     "select_points": 0.2,     # points[:, [3, 7]] over a whole points read
     "select_analog": 1.0,     # analogs[:, 0] over a whole analogs read (same cache lines)
     # open + close over compare.baseline_open (block 1, the parameter section, one walk of
@@ -83,6 +87,26 @@ def test_read_all(benchmark, capture):
     kind, _path, f = capture
     _tag(benchmark, kind)
     benchmark(lambda: (np.asarray(f.points), np.asarray(f.analogs)))
+
+
+@pytest.fixture
+def numpy_path():
+    """The numpy decode path (the reference) instead of the compiled kernels, for one test."""
+    previous = _accel.use_kernels(False)
+    yield
+    _accel.use_kernels(previous)
+
+
+def test_read_all_numpy_path(benchmark, capture, numpy_path):
+    kind, _path, f = capture
+    _tag(benchmark, kind)
+    benchmark(lambda: (np.asarray(f.points), np.asarray(f.analogs)))
+
+
+def test_iter_chunks_numpy_path(benchmark, capture, numpy_path):
+    kind, _path, f = capture
+    _tag(benchmark, kind)
+    benchmark(lambda: [None for _ in f.iter_chunks()])
 
 
 def test_read_points(benchmark, capture):
@@ -143,6 +167,14 @@ def test_baseline_open(benchmark, capture):
     benchmark(baseline_open, path)
 
 
+def _numpy(fn):
+    previous = _accel.use_kernels(False)
+    try:
+        return fn()
+    finally:
+        _accel.use_kernels(previous)
+
+
 def test_ratios(capture, record_property):
     """Every task interleaved with the baseline; ratio limits checked outside quick mode."""
     kind, path, f = capture
@@ -164,6 +196,14 @@ def test_ratios(capture, record_property):
                      lambda lo=lo: (f.points[lo:lo + WINDOW], f.analogs[lo * S:(lo + WINDOW) * S])],
                     rounds)
         ratios["window"] = max(ratios.get("window", 0.0), c / b)
+    if _accel.kernels() is not None:
+        # what the compiled kernels give: the numpy path over them (they must not lose)
+        k_all, n_all, k_stream, n_stream = best([
+            lambda: (np.asarray(f.points), np.asarray(f.analogs)),
+            lambda: _numpy(lambda: (np.asarray(f.points), np.asarray(f.analogs))),
+            lambda: [None for _ in f.iter_chunks()],
+            lambda: _numpy(lambda: [None for _ in f.iter_chunks()])], rounds)
+        ratios["kernel_read_all"], ratios["kernel_stream"] = k_all / n_all, k_stream / n_stream
     # open is ~0.3 ms: more rounds for the same confidence
     bo, co = best([lambda: baseline_open(path), lambda: c3dlazy.open(path).close()], rounds * 5)
     ratios["open"] = co / bo
