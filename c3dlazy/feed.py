@@ -23,7 +23,7 @@ import numpy as np
 from .calibration import SAMPLE_BYTES
 from .errors import Severity, TruncatedError
 from .header import BLOCK
-from .layout import padding_frames
+from .layout import padding_frames, report_tail, rotation_after_frames, tail_plan
 
 __all__ = ["FrameFeed", "chunk_frames"]
 
@@ -57,8 +57,10 @@ class FrameFeed:
         self._pend = bytearray()    # frame bytes from frame _lo on, not yet handed out
         self._ppos = 0              # bytes of _pend already handed out
         self._mv = memoryview(b"")  # the rest of the piece being pushed
-        self._beyond = 0            # bytes after the last declared frame (ignored) ...
-        self._beyond_nonzero = 0    # ... and the non-zero ones among its block padding
+        # the block padding after the last declared frame (and after a rotation section
+        # that follows the frames) and the non-zero bytes seen in each, as they pass
+        self._pads = self._tail_pads(file) if self._F is not None else ()
+        self._pad_nonzero = [0] * len(self._pads)
         self._finished = False
         # the input's size is known but its final block was not there at the parse: a
         # count taken from that size may still lose its padding frames, and the bytes
@@ -96,11 +98,7 @@ class FrameFeed:
         if self._F is not None and self._fb:
             hi = max(lo, min(n, self._d + self._F * self._fb - self._at))
         if hi < n:
-            end = self._d + (self._F or 0) * self._fb
-            pad_end = -(-end // BLOCK) * BLOCK
-            pad = mv[hi:max(hi, min(n, pad_end - self._at))]
-            self._beyond_nonzero += len(pad) - bytes(pad).count(0)
-            self._beyond += n - hi
+            self._tally(mv[hi:], self._at + hi)
         self._at += n
         return mv[lo:hi]
 
@@ -154,7 +152,7 @@ class FrameFeed:
         if self._at + n <= self._d or (end is not None and self._at >= -(-end // BLOCK) * BLOCK):
             # before the data start, or after the last frame and its block padding: counted
             if end is not None and self._at >= end:
-                self._beyond += n
+                self._tally(memoryview(data), self._at)
             self._at += n
             return True
         if not self._fb or self._at < self._d or (end is not None and self._at + n > end):
@@ -253,7 +251,7 @@ class FrameFeed:
         if self._file.layout.file_size is not None and self._trailing_where == "end of stream":
             pass        # the input ended within the parameter window: the layout reported it
         elif self._F is not None and total == self._F:
-            self._trailing(last_end, self._beyond, self._beyond_nonzero)
+            self._trailing_declared(last_end)
         else:
             tail = memoryview(self._pend)[self._ppos:]
             pad_view = tail[:max(0, -(-last_end // BLOCK) * BLOCK - last_end)]
@@ -269,20 +267,39 @@ class FrameFeed:
         self._pend = bytearray()
         return out
 
+    def _tail_pads(self, file: Any) -> tuple[tuple[int, int], ...]:
+        """The padding regions after the declared frames, with a rotation section the
+        parameters place after them (its fit in the input is only known at the end)."""
+        end = self._d + (self._F or 0) * self._fb
+        lay = file.layout
+        rot = rotation_after_frames(file.parameter_index, file.unsigned.override,
+                                    lay.frame_count, lay.point_rate, end, None)
+        return tuple((lo, hi) for lo, hi, _ in tail_plan(end, rot).pads)
+
+    def _tally(self, mv: memoryview, at: int) -> None:
+        """Count the non-zero bytes of ``mv`` (input offset ``at``) inside the padding."""
+        for i, (lo, hi) in enumerate(self._pads):
+            a, b = max(lo, at) - at, min(hi, at + len(mv)) - at
+            if a < b:
+                part = mv[a:b]
+                self._pad_nonzero[i] += len(part) - bytes(part).count(0)
+
+    def _trailing_declared(self, last_end: int) -> None:
+        """Every declared frame arrived: the bytes after them, reported as the layout does
+        for a file of the size the input had (a rotation section that does not fit it is
+        no section there either)."""
+        lay = self._file.layout
+        rot = rotation_after_frames(self._file.parameter_index, self._file.unsigned.override,
+                                    lay.frame_count, lay.point_rate, last_end, self._at)
+        plan = tail_plan(last_end, rot)
+        report_tail(self._sink, self._trailing_where, plan, self._at,
+                    self._pad_nonzero[:len(plan.pads)])
+
     def _trailing(self, last_end: int, n: int, pad_nonzero: int) -> None:
         """Bytes after the last frame: zero padding to the next block is the normal layout
         (C3D-FORMAT.md 5.6); reported are the bytes beyond it and non-zero padding."""
-        pad = min(n, -(-last_end // BLOCK) * BLOCK - last_end)
-        if pad_nonzero:
-            self._sink.report("TRAILING_BYTES", self._trailing_where,
-                              f"the {pad} padding bytes after the last frame hold {pad_nonzero} "
-                              "non-zero bytes", raw=pad, chosen="ignored",
-                              severity=Severity.INFO, offset=last_end)
-        if n > pad:
-            self._sink.report("TRAILING_BYTES", self._trailing_where,
-                              f"{n - pad} bytes after the last frame and its block padding",
-                              raw=n - pad, chosen="ignored", severity=Severity.INFO,
-                              offset=last_end + pad)
+        report_tail(self._sink, self._trailing_where, tail_plan(last_end, None),
+                    last_end + n, [pad_nonzero])
 
     def _end_of_stream(self) -> None:
         self._sink.report("FRAMES_FROM_STREAM", "frame count",

@@ -29,7 +29,8 @@ from .numbers import FORMATS, NumberFormat
 from .parameters import Parameter, ParameterIndex
 from .unsigned import UnsignedEngine
 
-__all__ = ["FrameLayout", "Peek", "padding_frames", "resolve_layout"]
+__all__ = ["ROTATION_BYTES", "FrameLayout", "Peek", "TailPlan", "padding_frames", "report_tail",
+           "resolve_layout", "rotation_after_frames", "rotation_ratio", "tail_plan"]
 
 #: ``peek(offset, n)``: ``n`` (<= 512) bytes of the source at ``offset``, for the two rules
 #: that need data bytes (block padding, 6.3; trailing bytes, 5.6). The caller owns the
@@ -620,8 +621,9 @@ def _without_padding(c: _Ctx, frames: int, start: int, fb: int, rule: str) -> in
     return frames - k
 
 
-def _report_trailing(c: _Ctx, end: int) -> None:
-    """Bytes after the last frame: zero padding to the next block is the normal layout (5.6).
+def _report_trailing(c: _Ctx, end: int, rotation: tuple[int, int] | None) -> None:
+    """Bytes after the last frame (or after a rotation section that follows the frames):
+    zero padding to the next block is the normal layout (5.6).
 
     Reported (INFO) are only the bytes beyond that padding, and padding that is not zero.
     """
@@ -631,26 +633,129 @@ def _report_trailing(c: _Ctx, end: int) -> None:
     if c.tail_deferred:
         c.interp["trailing_deferred"] = True    # reported when the input ends
         return
-    padded_end = -(-end // BLOCK) * BLOCK
-    pad = min(size, padded_end) - end
-    beyond = max(0, size - max(end, padded_end))   # none when the file ends inside the padding
-    nonzero = 0
-    if pad and c.peek is not None:
-        tail = c.peek(end, pad)
-        nonzero = len(tail) - tail.count(0)
-    if nonzero:
-        c.sink.report("TRAILING_BYTES", "end of file",
-                      f"the {pad} padding bytes after the last frame hold {nonzero} non-zero "
-                      "bytes", raw=pad, chosen="ignored", severity=Severity.INFO, offset=end)
-    if beyond:
-        c.sink.report("TRAILING_BYTES", "end of file",
-                      f"{beyond} bytes after the last frame and its block padding",
-                      raw=beyond, chosen="ignored", severity=Severity.INFO,
-                      offset=max(end, padded_end))
-    elif c.peek is None and pad:
-        c.sink.report("TRAILING_BYTES", "end of file",
-                      f"{pad} bytes after the last frame (padding not checked)", raw=pad,
-                      chosen="ignored", severity=Severity.INFO, offset=end)
+    plan = tail_plan(end, rotation)
+    nonzero = None
+    if c.peek is not None:
+        nonzero = [_nonzero(c.peek, lo, min(size, hi) - lo) for lo, hi, _ in plan.pads]
+    report_tail(c.sink, "end of file", plan, size, nonzero)
+
+
+def _nonzero(peek: Peek, at: int, n: int) -> int:
+    if n <= 0:
+        return 0
+    tail = peek(at, n)
+    return len(tail) - tail.count(0)
+
+
+# -- what follows the frames (C3D-FORMAT.md 5.6, 5.9) -----------------------------------
+
+#: one rotation: 17 reals of 4 bytes (5.9)
+ROTATION_BYTES = 17 * 4
+
+
+@dataclass(frozen=True)
+class TailPlan:
+    """Where the bytes after the last frame belong: the zero padding to the next block
+    after each section (the frames; a rotation section that follows them), each
+    ``(from, to, what it follows)``, and the offset ``beyond`` from which bytes trail."""
+
+    pads: tuple[tuple[int, int, str], ...]
+    beyond: int
+    last: str
+
+
+def _padded(n: int) -> int:
+    return -(-n // BLOCK) * BLOCK
+
+
+def tail_plan(data_end: int, rotation: tuple[int, int] | None) -> TailPlan:
+    """The :class:`TailPlan` for frames ending at ``data_end`` and, when it follows them,
+    the rotation section ``[start, end)`` (from :func:`rotation_after_frames`)."""
+    pads = [(data_end, _padded(data_end), "the last frame")]
+    if rotation is None:
+        return TailPlan(tuple(pads), pads[0][1], "the last frame")
+    r1 = rotation[1]
+    pads.append((r1, _padded(r1), "the rotation section"))
+    return TailPlan(tuple(pads), _padded(r1), "the rotation section")
+
+
+def report_tail(sink: Diagnostics, where: str, plan: TailPlan, size: int,
+                nonzero: list[int] | None) -> None:
+    """``TRAILING_BYTES`` (INFO) for an input of ``size`` bytes laid out as ``plan``:
+    non-zero padding (``nonzero``: the count per pad, ``None`` when not looked at) and
+    the bytes beyond the last section's padding. Shared by the file and the pushed
+    input (:class:`c3dlazy.feed.FrameFeed`), so the two report alike."""
+    present = [max(0, min(size, hi) - lo) for lo, hi, _ in plan.pads]
+    for (lo, _, what), n, nz in zip(plan.pads, present, nonzero or [0] * len(present),
+                                    strict=True):
+        if nz:
+            sink.report("TRAILING_BYTES", where, f"the {n} padding bytes after {what} hold "
+                        f"{nz} non-zero bytes", raw=n, chosen="ignored",
+                        severity=Severity.INFO, offset=lo)
+    beyond = size - plan.beyond
+    if beyond > 0:
+        sink.report("TRAILING_BYTES", where, f"{beyond} bytes after {plan.last} and its "
+                    "block padding", raw=beyond, chosen="ignored", severity=Severity.INFO,
+                    offset=plan.beyond)
+        return
+    for (lo, _, what), n in zip(plan.pads, present, strict=True):
+        if nonzero is None and n:
+            sink.report("TRAILING_BYTES", where, f"{n} bytes after {what} (padding not "
+                        "checked)", raw=n, chosen="ignored", severity=Severity.INFO,
+                        offset=lo)
+
+
+def _quiet_number(index: ParameterIndex, key: str, override: bool | None,
+                  unsigned: bool = False) -> float | None:
+    """The first value of ``key`` (finite, else ``None``), an integer read unsigned as
+    :meth:`UnsignedEngine.values` would, but without recording evidence: the rotation
+    reader records it when the section is read."""
+    p = index.find(key)
+    if p is None or p.type_code == -1:
+        return None
+    vals = np.asarray(p.value, dtype=np.float64).reshape(-1)
+    if not vals.size or not math.isfinite(vals[0]):
+        return None
+    v = float(vals[0])
+    if unsigned and p.type_code in (1, 2) and v < 0 and override is not False:
+        v += 256 if p.type_code == 1 else 65536
+    return v
+
+
+def rotation_ratio(index: ParameterIndex, point_rate: float) -> int | None:
+    """Rotation sub-frames per point frame: ``ROTATION:RATIO``, else a whole
+    ``ROTATION:RATE / point_rate`` (5.9); ``None`` when neither is usable."""
+    ratio = _quiet_number(index, "ROTATION:RATIO", None)
+    if ratio is not None and ratio >= 1 and ratio == int(ratio):
+        return int(ratio)
+    rate = _quiet_number(index, "ROTATION:RATE", None)
+    if rate is not None and point_rate > 0 and rate > 0:
+        r = rate / point_rate
+        if abs(r - round(r)) < 1e-6 * max(1.0, r) and round(r) >= 1:
+            return round(r)
+    return None
+
+
+def rotation_after_frames(index: ParameterIndex, override: bool | None, frames: int,
+                          point_rate: float, data_end: int, size: int | None,
+                          ) -> tuple[int, int] | None:
+    """The bytes ``[start, end)`` of a declared, non-empty rotation section that starts
+    at or after ``data_end``, lies clear of the parameter section and (``size`` given)
+    wholly inside the input; ``None`` otherwise. Only such a section moves the end the
+    trailing-bytes rule measures from (5.6); an overlapping or truncated one keeps the
+    reports of :mod:`c3dlazy.rotations` and the trailing bytes of a file without it."""
+    R = _quiet_number(index, "ROTATION:USED", override, unsigned=True)
+    ds = _quiet_number(index, "ROTATION:DATA_START", override, unsigned=True)
+    if not R or ds is None or ds < 2:
+        return None
+    fb = (rotation_ratio(index, point_rate) or 1) * int(R) * ROTATION_BYTES
+    start = (int(ds) - 1) * BLOCK
+    end = start + frames * fb
+    walk = index.walk
+    clear = walk.end <= walk.start or end <= walk.start - 4 or start >= walk.end
+    if end == start or start < data_end or not clear or (size is not None and end > size):
+        return None
+    return start, end
 
 
 def _analog_signed(index: ParameterIndex, sink: Diagnostics, engine: UnsignedEngine) -> bool:
@@ -810,7 +915,9 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
         sink.report("FRAMES_CONFLICT", "frame count", f"frame counts disagree: {cands}; using "
                     f"{F} ({frame_source})", raw=cands, chosen=F, severity=Severity.INFO)
     if size is not None and d_block and fb:
-        _report_trailing(c, (d_block - 1) * BLOCK + F * fb)
+        end = (d_block - 1) * BLOCK + F * fb
+        _report_trailing(c, end, rotation_after_frames(index, engine.override, F, point_rate,
+                                                       end, size))
     first = finfo["trial"][0] if "trial" in finfo else h.first_frame
 
     analog_rate = 0.0

@@ -20,11 +20,10 @@ import numpy as np
 from .arrays import LazyArray
 from .errors import C3DError, Diagnostics, InvalidDataError, Severity, TruncatedError, guard
 from .header import BLOCK
+from .layout import ROTATION_BYTES, rotation_ratio
 from .source import StreamSource
 
 __all__ = ["ROTATION_BYTES", "Rotations", "read_rotations"]
-
-ROTATION_BYTES = 17 * 4
 
 
 class _Geometry:
@@ -82,16 +81,12 @@ def _scalar(f: Any, key: str, unsigned: bool = False) -> float | None:
 
 
 def _ratio(f: Any, sink: Diagnostics) -> int:
-    ratio = _scalar(f, "ROTATION:RATIO")
-    if ratio is not None and ratio >= 1 and ratio == int(ratio):
-        return int(ratio)
-    rate = _scalar(f, "ROTATION:RATE")
-    if rate is not None and f.point_rate > 0 and rate > 0:
-        r = rate / f.point_rate
-        if abs(r - round(r)) < 1e-6 * max(1.0, r) and round(r) >= 1:
-            return round(r)
+    ratio = rotation_ratio(f.parameter_index, f.point_rate)
+    if ratio is not None:
+        return ratio
     sink.report("ROTATION_INVALID", "ROTATION:RATIO", "no usable ROTATION:RATIO or RATE; one "
-                "rotation sub-frame per point frame assumed", raw=ratio, chosen=1)
+                "rotation sub-frame per point frame assumed",
+                raw=_scalar(f, "ROTATION:RATIO"), chosen=1)
     return 1
 
 
