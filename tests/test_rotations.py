@@ -150,3 +150,117 @@ def test_hostile_counts_are_bounded(tmp_path) -> None:
         rot = f.rotations
         assert rot.shape[0] == 0                                 # no frame fits the file
         assert np.asarray(rot).size == 0
+
+
+# -- the section after the frames is no trailing bytes (C3D-FORMAT.md 5.6) ------------------
+# Long enough that a PushReader parses the parameters before the frames have arrived (the
+# parameter window is 255 blocks), so the frame feed sees the bytes after the frames; the
+# frames and the section both end inside a block (their padding is not empty).
+LONG_F, LONG_P = 1999, 2
+
+
+def _long_file(tmp_path) -> tuple[bytes, dict[str, int]]:
+    """A float file with a rotation section after the frames, and where its parts lie,
+    from the format's rules: D = (data start - 1) x 512, FB = 4 P x 4 bytes, a rotation is
+    17 reals, the section starts at block ROTATION:DATA_START and is padded to a block."""
+    rng = np.random.default_rng(1)
+    m = rng.normal(size=(LONG_F * RATIO, R, 4, 4))
+    path = str(tmp_path / "rot-long.c3d")
+    c3dlazy.write(path, rng.normal(size=(LONG_F, LONG_P, 3)), point_rate=100.0, rotations=m,
+                  rotation_ratio=RATIO, storage="float")
+    data = _read(path)
+    d = (struct.unpack("<H", data[16:18])[0] - 1) * 512          # header word 9
+    with c3dlazy.open(data) as f:
+        rs = (int(f["ROTATION:DATA_START"]) - 1) * 512
+    g = {"data_end": d + LONG_F * 4 * LONG_P * 4, "rot_start": rs,
+         "rot_end": rs + LONG_F * RATIO * R * 17 * 4}
+    g["data_pad_end"] = -(-g["data_end"] // 512) * 512
+    g["rot_pad_end"] = -(-g["rot_end"] // 512) * 512
+    # premises: the section follows the frames, both end mid-block, the writer pads the
+    # section to a block, and the file is larger than the push parser's parameter window
+    assert g["data_end"] % 512 and g["rot_end"] % 512
+    assert g["data_end"] <= g["rot_start"] and len(data) == g["rot_pad_end"] > 256 * 512
+    return data, g
+
+
+def _trailing(monkeypatch, run) -> list[tuple[int, int | None, str]]:
+    """(raw, offset, message) of each TRAILING_BYTES ``run()`` reports (the offset is kept
+    by the report only for strict-mode errors, so it is seen here)."""
+    seen: list[tuple[int, int | None, str]] = []
+    original = c3dlazy.errors.Diagnostics.report
+
+    def spy(self, code, where, message, **kw):
+        if code == "TRAILING_BYTES":
+            seen.append((kw.get("raw"), kw.get("offset"), message))
+        return original(self, code, where, message, **kw)
+    with monkeypatch.context() as mp:
+        mp.setattr(c3dlazy.errors.Diagnostics, "report", spy)
+        run()
+    return seen
+
+
+def _by_open(data: bytes, mode: str = "lenient") -> None:
+    with c3dlazy.open(data, mode=mode) as f:
+        assert f.rotations.shape[0] == LONG_F * RATIO      # the whole section is read
+
+
+def _by_push(data: bytes, size: int | None = None, piece: int = 3000) -> None:
+    r = c3dlazy.PushReader(size=size)
+    frames = 0
+    for i in range(0, len(data), piece):
+        frames += sum(len(c) for c in r.feed(data[i:i + piece]))
+    frames += sum(len(c) for c in r.close())
+    assert frames == LONG_F
+
+
+def _every_path(data: bytes):
+    yield "open lenient", lambda: _by_open(data)
+    yield "open strict", lambda: _by_open(data, "strict")
+    yield "push", lambda: _by_push(data)
+    yield "push 7-byte pieces", lambda: _by_push(data, piece=7)
+    yield "push with size", lambda: _by_push(data, len(data))
+
+
+def test_section_after_the_frames_is_no_trailing_bytes(tmp_path, monkeypatch) -> None:
+    data, _ = _long_file(tmp_path)
+    for what, run in _every_path(data):
+        assert _trailing(monkeypatch, run) == [], what
+
+
+def test_bytes_after_the_section_are_trailing_bytes(tmp_path, monkeypatch) -> None:
+    """1000 bytes after the section's block padding: reported, from the padded end."""
+    data, g = _long_file(tmp_path)
+    data += b"\x07" * 1000
+    for what, run in _every_path(data):
+        got = [(raw, at) for raw, at, _ in _trailing(monkeypatch, run)]
+        assert got == [(1000, g["rot_pad_end"])], what
+
+
+def test_non_zero_padding_is_still_reported(tmp_path, monkeypatch) -> None:
+    """Non-zero bytes in the frames' block padding (before the section) and in the
+    section's own padding: each padding is named once, with its length and start."""
+    data, g = _long_file(tmp_path)
+    raw = bytearray(data)
+    raw[g["data_pad_end"] - 1] = 1
+    raw[g["rot_pad_end"] - 2] = 2
+    want = [(g["data_pad_end"] - g["data_end"], g["data_end"]),
+            (g["rot_pad_end"] - g["rot_end"], g["rot_end"])]
+    for what, run in _every_path(bytes(raw)):
+        got = _trailing(monkeypatch, run)
+        assert [(n, at) for n, at, _ in got] == want, what
+        assert all("1 non-zero bytes" in msg for *_, msg in got), what
+
+
+def test_truncated_section_keeps_its_reports(tmp_path, monkeypatch) -> None:
+    """A section cut short is no section the trailing-bytes rule measures from: the
+    bytes after the frames' padding are reported as for a file without it, and reading
+    the section reports ROTATION_TRUNCATED as before."""
+    data, g = _long_file(tmp_path)
+    cut = data[:g["rot_end"] - 100]
+    want = [(len(cut) - g["data_pad_end"], g["data_pad_end"])]
+    for what, run in (("open", lambda: c3dlazy.open(cut).close()),
+                      ("push", lambda: _by_push(cut))):
+        assert [(n, at) for n, at, _ in _trailing(monkeypatch, run)] == want, what
+    with c3dlazy.open(cut, mode="lenient") as f:
+        assert f.rotations.shape[0] < LONG_F * RATIO
+        assert "ROTATION_TRUNCATED" in [d.code for d in f.diagnostics]
