@@ -455,3 +455,22 @@ def test_small_feeds_skip_the_decode_machinery(monkeypatch) -> None:
     np.testing.assert_array_equal(joined(got)["points"], xyz)
     # the parse attempts, the 5 chunks (+ the calibration sample) and the close
     assert len(calls) <= 16, f"{len(calls)} guarded steps for {len(data)} one-byte feeds"
+
+
+@pytest.mark.parametrize("case", ["plain", "bytes after", "non-zero padding", "cut"])
+def test_rotation_section_after_the_frames(tmp_path, case: str) -> None:
+    """A rotation section after the frames (C3D-FORMAT.md 5.6: trailing bytes are those
+    after max(data_end, rotation_end) and its padding): pushed in any split, the end of
+    the input is reported as the stream backend and the file report it."""
+    from test_rotations import rotation_case
+    data, raws = rotation_case(tmp_path, case)
+    tail = [7] * 300 + [1] * 30          # small pieces over the section's padding
+    pieces = [len(data) - sum(tail), *tail]
+    for mode in ("lenient", "strict"):
+        for cuts in (pieces, random_pieces(len(data), random.Random(len(data)), 9000)):
+            r, got, err = assert_push_equals_pull(data, cuts, mode=mode, k=512, what=case)
+            assert err is None and got[-1].stop == r.frame_count
+            with c3dlazy.open(data, mode=mode) as f:
+                want = [(d.code, d.raw, d.chosen, d.message) for d in f.diagnostics]
+            assert [(d.code, d.raw, d.chosen, d.message) for d in r.diagnostics] == want
+            assert [d.raw for d in r.diagnostics if d.code == "TRAILING_BYTES"] == raws

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import random
+import re
 
 import pytest
 from conftest import corpus_files, corpus_id, requires_corpus
@@ -126,3 +127,19 @@ def test_size_must_be_a_non_negative_int() -> None:
             c3dlazy.PushReader(size=bad)  # type: ignore[arg-type]
 
 
+@pytest.mark.parametrize("case", ["plain", "bytes after", "non-zero padding", "cut"])
+@pytest.mark.parametrize("mode", ["lenient", "strict"])
+def test_rotation_section_after_the_frames_gives_the_record_of_the_file(
+        tmp_path, case: str, mode: str) -> None:
+    """With its size, a pushed input whose rotation section follows the frames reports
+    its end (trailing bytes, padding) as the file does."""
+    from test_rotations import rotation_case
+    data, raws = rotation_case(tmp_path, case)
+    path = tmp_path / f"{case}.c3d"
+    path.write_bytes(data)
+    want = comparable(verdict.validate(str(path), mode=mode))
+    assert comparable(pushed_record(data, mode, size=len(data), seed=len(data))) == want
+    # a record's diagnostic has no raw value: its message leads with the byte count
+    trailing = [json.loads(d)["message"] for d in want["diagnostics"]
+                if json.loads(d)["code"] == "TRAILING_BYTES"]
+    assert [int(re.search(r"\d+", m).group()) for m in trailing] == raws, trailing

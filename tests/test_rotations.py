@@ -264,3 +264,20 @@ def test_truncated_section_keeps_its_reports(tmp_path, monkeypatch) -> None:
     with c3dlazy.open(cut, mode="lenient") as f:
         assert f.rotations.shape[0] < LONG_F * RATIO
         assert "ROTATION_TRUNCATED" in [d.code for d in f.diagnostics]
+
+
+def rotation_case(tmp_path, case: str) -> tuple[bytes, list[int]]:
+    """The long file of one case and the TRAILING_BYTES counts the format gives it (for
+    the push equality tests): ``plain``, 1000 ``bytes after`` the section's padding, a
+    ``non-zero padding`` byte after the section, the section ``cut`` short."""
+    data, g = _long_file(tmp_path)
+    if case == "plain":
+        return data, []
+    if case == "bytes after":
+        return data + b"\x07" * 1000, [1000]
+    if case == "non-zero padding":
+        at = g["rot_end"]
+        return data[:at] + b"\x01" + data[at + 1:], [g["rot_pad_end"] - at]
+    assert case == "cut"
+    cut = data[:g["rot_end"] - 100]
+    return cut, [len(cut) - g["data_pad_end"]]
