@@ -621,7 +621,7 @@ def _without_padding(c: _Ctx, frames: int, start: int, fb: int, rule: str) -> in
     return frames - k
 
 
-def _report_trailing(c: _Ctx, end: int, rotation: tuple[int, int] | None) -> None:
+def _report_trailing(c: _Ctx, end: int, frames: int, point_rate: float) -> None:
     """Bytes after the last frame (or after a rotation section that follows the frames):
     zero padding to the next block is the normal layout (5.6).
 
@@ -633,6 +633,9 @@ def _report_trailing(c: _Ctx, end: int, rotation: tuple[int, int] | None) -> Non
     if c.tail_deferred:
         c.interp["trailing_deferred"] = True    # reported when the input ends
         return
+    # a rotation section can only follow the frames' padding (it starts on a block)
+    rotation = rotation_after_frames(c.index, c.engine.override, frames, point_rate, end,
+                                     size) if size > _padded(end) else None
     plan = tail_plan(end, rotation)
     nonzero = None
     if c.peek is not None:
@@ -915,9 +918,7 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
         sink.report("FRAMES_CONFLICT", "frame count", f"frame counts disagree: {cands}; using "
                     f"{F} ({frame_source})", raw=cands, chosen=F, severity=Severity.INFO)
     if size is not None and d_block and fb:
-        end = (d_block - 1) * BLOCK + F * fb
-        _report_trailing(c, end, rotation_after_frames(index, engine.override, F, point_rate,
-                                                       end, size))
+        _report_trailing(c, (d_block - 1) * BLOCK + F * fb, F, point_rate)
     first = finfo["trial"][0] if "trial" in finfo else h.first_frame
 
     analog_rate = 0.0
