@@ -278,6 +278,8 @@ class FrameFeed:
 
     def _tally(self, mv: memoryview, at: int) -> None:
         """Count the non-zero bytes of ``mv`` (input offset ``at``) inside the padding."""
+        if not self._pads or at >= self._pads[-1][1]:
+            return              # past the last padding (the regions are in input order)
         for i, (lo, hi) in enumerate(self._pads):
             a, b = max(lo, at) - at, min(hi, at + len(mv)) - at
             if a < b:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -633,9 +633,15 @@ def _report_trailing(c: _Ctx, end: int, frames: int, point_rate: float) -> None:
     if c.tail_deferred:
         c.interp["trailing_deferred"] = True    # reported when the input ends
         return
-    # a rotation section can only follow the frames' padding (it starts on a block)
-    rotation = rotation_after_frames(c.index, c.engine.override, frames, point_rate, end,
-                                     size) if size > _padded(end) else None
+    if size <= _padded(end):
+        # the common file: it ends inside the frames' padding (where no rotation section
+        # can start: it starts on a block); zero padding is all there is to check
+        if c.peek is not None and not _nonzero(c.peek, end, size - end):
+            return
+        rotation = None
+    else:
+        rotation = rotation_after_frames(c.index, c.engine.override, frames, point_rate,
+                                         end, size)
     plan = tail_plan(end, rotation)
     nonzero = None
     if c.peek is not None:
@@ -656,8 +662,7 @@ def _nonzero(peek: Peek, at: int, n: int) -> int:
 ROTATION_BYTES = 17 * 4
 
 
-@dataclass(frozen=True)
-class TailPlan:
+class TailPlan(NamedTuple):
     """Where the bytes after the last frame belong: the zero padding to the next block
     after each section (the frames; a rotation section that follows them), each
     ``(from, to, what it follows)``, and the offset ``beyond`` from which bytes trail."""
