@@ -60,16 +60,22 @@ static inline uint32_t vax_bits(const char *p, Py_ssize_t *reserved)
     return as_bits(as_float(u) * 0.25f);   /* exponents 1-2: correctly rounded subnormal */
 }
 
-/* The hardware prefetcher loses track of a block read out of every frame record (the
+/* The hardware prefetcher loses track of a short block read out of every frame record (the
  * analog block, or the points, with the rest of the record skipped): without these hints
  * a strided VAX conversion ran at a quarter of numpy's strided copy (12 ms against 2.8 ms
- * for the analogs of a 96 MB file); with them 3.7 ms. */
+ * for the analogs of a 96 MB file); with them 3.7 ms. Only packed blocks get hints: a
+ * gathered selection of points (a view with a large point step) would be hinted lines it
+ * never reads (an early version spent 340 ms of prefetches on `points[:, [3, 7]]`). */
 #define PREFETCH_BYTES 16384
 
-static inline Py_ssize_t frames_ahead(Py_ssize_t block_bytes)
+/* how many frames ahead to hint, for a block of `block_bytes` read out of each frame
+ * record: 0 (no hints) unless the block is packed (`packed`: its items follow each other)
+ * and short enough that the hardware's own stream detection does not take over */
+static inline Py_ssize_t frames_ahead(Py_ssize_t block_bytes, int packed)
 {
-    Py_ssize_t n = PREFETCH_BYTES / (block_bytes > 0 ? block_bytes : 1);
-    return n > 0 ? n : 1;
+    if (!packed || block_bytes <= 0 || block_bytes > PREFETCH_BYTES)
+        return 0;
+    return PREFETCH_BYTES / block_bytes;
 }
 
 static inline void prefetch_span(const char *p, Py_ssize_t bytes)
@@ -405,10 +411,10 @@ real_loop_ws(const PointArgs *a, int kind, float res_scale, const Py_ssize_t ps,
     float *res = a->have_res ? a->res.buf : NULL;
     uint8_t *cam = a->have_cam ? a->cam.buf : NULL;
     uint32_t t[RUN];
-    const Py_ssize_t span = a->p * ps, ahead = frames_ahead(span);
+    const Py_ssize_t span = a->p * ps, ahead = frames_ahead(span, ps == 4 * ws);
     for (Py_ssize_t f = 0; f < a->n; ++f) {
         const char *rec = (const char *)a->src.buf + f * a->src.strides[0];
-        if (f + ahead < a->n && ps > 0)
+        if (ahead && f + ahead < a->n)
             prefetch_span(rec + ahead * a->src.strides[0], span);
         for (Py_ssize_t j0 = 0; j0 < a->p; j0 += RUN) {
             const Py_ssize_t m = a->p - j0 < RUN ? a->p - j0 : RUN;
@@ -499,10 +505,10 @@ int_loop_ws(const PointArgs *a, int swap, float scale, float res_scale, const Py
     uint8_t *cam = a->have_cam ? a->cam.buf : NULL;
     int64_t *idx = a->idx.buf;
     Py_ssize_t special = 0;
-    const Py_ssize_t span = a->p * ps, ahead = frames_ahead(span);
+    const Py_ssize_t span = a->p * ps, ahead = frames_ahead(span, ps == 4 * ws);
     for (Py_ssize_t f = 0; f < a->n; ++f) {
         const char *rec = (const char *)a->src.buf + f * a->src.strides[0];
-        if (f + ahead < a->n && ps > 0)
+        if (ahead && f + ahead < a->n)
             prefetch_span(rec + ahead * a->src.strides[0], span);
         const Py_ssize_t k0 = f * a->p;
         uint32_t flagged = 0;
@@ -592,9 +598,9 @@ static Py_ssize_t vax_loop(const Py_buffer *s, uint32_t *out)
     const Py_ssize_t s0 = s->strides[0], s1 = s->strides[1], s2 = s->strides[2];
     const char *base = s->buf;
     if (s2 == 4 && s1 == 4 * m) {       /* rows contiguous: one run per outer index */
-        const Py_ssize_t ahead = frames_ahead(4 * n1 * m);
+        const Py_ssize_t ahead = frames_ahead(4 * n1 * m, 1);
         for (Py_ssize_t i = 0; i < n0; ++i, k += n1 * m) {
-            if (i + ahead < n0)
+            if (ahead && i + ahead < n0)
                 prefetch_span(base + (i + ahead) * s0, 4 * n1 * m);
             reserved += vax_row(base + i * s0, n1 * m, out + k);
         }
