@@ -275,23 +275,27 @@ static inline uint32_t fourth_words_plain(const uint32_t *restrict t, Py_ssize_t
     return specials;
 }
 
-/* the special fourth words of t[0..m) (points k0..): their index and value, and the
- * residual and camera bits of those that can stay valid */
+/* the special fourth word w4 of point k: its index and value, and the residual and camera
+ * bits of the specials that can stay valid (-0.0, 32767.x) */
+static inline void one_special(float w4, Py_ssize_t k, float res_scale, float *res,
+                               uint8_t *cam, int64_t *idx, float *w4v, RealResult *r)
+{
+    const uint32_t word = special_word(w4);
+    if (res) res[k] = (float)(word & 0xFFu) * res_scale;
+    if (cam) cam[k] = (uint8_t)((word >> 8) & 0x7Fu);
+    idx[r->special] = k;
+    w4v[r->special] = w4;
+    ++r->special;
+}
+
+/* the special fourth words of t[0..m) (points k0..) */
 static void fourth_words_special(const uint32_t *t, Py_ssize_t m, Py_ssize_t k0,
                                  float res_scale, float *res, uint8_t *cam, int64_t *idx,
                                  float *w4v, RealResult *r)
 {
-    for (Py_ssize_t j = 0; j < m; ++j) {
-        if (t[j] < W4_SPECIAL)
-            continue;
-        const float w4 = as_float(t[j]);
-        const uint32_t word = special_word(w4);
-        if (res) res[k0 + j] = (float)(word & 0xFFu) * res_scale;
-        if (cam) cam[k0 + j] = (uint8_t)((word >> 8) & 0x7Fu);
-        idx[r->special] = k0 + j;
-        w4v[r->special] = w4;
-        ++r->special;
-    }
+    for (Py_ssize_t j = 0; j < m; ++j)
+        if (t[j] >= W4_SPECIAL)
+            one_special(as_float(t[j]), k0 + j, res_scale, res, cam, idx, w4v, r);
 }
 
 #if defined(__SSE2__)
@@ -349,11 +353,13 @@ static inline __m128i simd_res_cam(__m128 w, __m128 scale, float *res, uint8_t *
 
 static inline __attribute__((always_inline)) uint32_t
 convert_run_simd(const char *pt, Py_ssize_t m, int kind, uint32_t *restrict xyz,
-                 uint32_t *restrict t, uint32_t *nonfinite, float res_scale, float *res,
-                 uint8_t *cam, uint32_t *special)
+                 uint32_t *restrict t, Py_ssize_t k0, float res_scale, float *res,
+                 uint8_t *cam, int64_t *idx, float *w4v, RealResult *r)
 {
-    __m128i rare = _mm_setzero_si128(), nf = _mm_setzero_si128(), sp = _mm_setzero_si128();
+    __m128i rare = _mm_setzero_si128(), nf = _mm_setzero_si128();
     const __m128 scale = _mm_set1_ps(res_scale);
+    float *res_k = res ? res + k0 : NULL;
+    uint8_t *cam_k = cam ? cam + k0 : NULL;
     Py_ssize_t j = 0;
     for (; j + 4 <= m; j += 4) {
         const char *q = pt + 16 * j;
@@ -371,19 +377,26 @@ convert_run_simd(const char *pt, Py_ssize_t m, int kind, uint32_t *restrict xyz,
         _mm_storeu_ps((float *)(xyz + 3 * j + 4), o1);
         _mm_storeu_ps((float *)(xyz + 3 * j + 8), o2);
         _mm_storeu_ps((float *)(t + j), w);
-        sp = _mm_or_si128(sp, simd_res_cam(w, scale, res ? res + j : NULL, cam ? cam + j : NULL));
+        const __m128i sp = simd_res_cam(w, scale, res_k ? res_k + j : NULL,
+                                        cam_k ? cam_k + j : NULL);
+        const int mask = _mm_movemask_ps(_mm_castsi128_ps(sp));
+        if (mask)           /* ~1 group in 5 at 5 % invalid points: listed here, in order */
+            for (int b = 0; b < 4; ++b)
+                if (mask & (1 << b))
+                    one_special(as_float(t[j + b]), k0 + j + b, res_scale, res, cam, idx,
+                                w4v, r);
         nf = _mm_or_si128(nf, _mm_or_si128(nonfinite_mask(o0),
                                            _mm_or_si128(nonfinite_mask(o1), nonfinite_mask(o2))));
     }
-    uint32_t r = (uint32_t)_mm_movemask_epi8(rare) != 0;
-    *nonfinite |= (uint32_t)_mm_movemask_epi8(nf) != 0;
-    *special = (uint32_t)_mm_movemask_epi8(sp) != 0;
+    uint32_t rr = (uint32_t)_mm_movemask_epi8(rare) != 0;
+    r->nonfinite |= (uint32_t)_mm_movemask_epi8(nf) != 0;
     if (j < m) {
-        r |= convert_run(pt + 16 * j, m - j, 16, 4, kind, xyz + 3 * j, t + j, nonfinite);
-        *special |= fourth_words_plain(t + j, m - j, res_scale, res ? res + j : NULL,
-                                       cam ? cam + j : NULL);
+        rr |= convert_run(pt + 16 * j, m - j, 16, 4, kind, xyz + 3 * j, t + j, &r->nonfinite);
+        if (fourth_words_plain(t + j, m - j, res_scale, res_k ? res_k + j : NULL,
+                               cam_k ? cam_k + j : NULL))
+            fourth_words_special(t + j, m - j, k0 + j, res_scale, res, cam, idx, w4v, r);
     }
-    return r;
+    return rr;
 }
 #endif
 
@@ -403,13 +416,22 @@ static void vax_run_exact(const char *pt, Py_ssize_t m, Py_ssize_t ps, Py_ssize_
     }
 }
 
+/* residuals and cameras of a run's fourth words t[0..m), then its specials */
+static inline void special_scan(const uint32_t *t, Py_ssize_t m, Py_ssize_t k0, float res_scale,
+                                float *res, uint8_t *cam, const PointArgs *a, RealResult *r)
+{
+    if (fourth_words_plain(t, m, res_scale, res ? res + k0 : NULL, cam ? cam + k0 : NULL))
+        fourth_words_special(t, m, k0, res_scale, res, cam, a->idx.buf, a->w4v.buf, r);
+}
+
 static inline __attribute__((always_inline)) void
 real_loop_ws(const PointArgs *a, int kind, float res_scale, const Py_ssize_t ps,
-             const Py_ssize_t ws, RealResult *r)
+             const Py_ssize_t ws, const int rc, RealResult *r)
 {
     uint32_t *xyz = a->xyz.buf;
-    float *res = a->have_res ? a->res.buf : NULL;
-    uint8_t *cam = a->have_cam ? a->cam.buf : NULL;
+    /* rc: residuals or cameras wanted (a constant 0 drops their code from the loop) */
+    float *res = rc && a->have_res ? a->res.buf : NULL;
+    uint8_t *cam = rc && a->have_cam ? a->cam.buf : NULL;
     uint32_t t[RUN];
     const Py_ssize_t span = a->p * ps, ahead = frames_ahead(span, ps == 4 * ws);
     for (Py_ssize_t f = 0; f < a->n; ++f) {
@@ -420,25 +442,24 @@ real_loop_ws(const PointArgs *a, int kind, float res_scale, const Py_ssize_t ps,
             const Py_ssize_t m = a->p - j0 < RUN ? a->p - j0 : RUN;
             const Py_ssize_t k0 = f * a->p + j0;
             const char *pt = rec + j0 * ps;
-            float *res_k = res ? res + k0 : NULL;
-            uint8_t *cam_k = cam ? cam + k0 : NULL;
-            uint32_t rare, special;
+            const Py_ssize_t before = r->special;
+            uint32_t rare;
 #if defined(__SSE2__)
-            if (ps == 16 && ws == 4) {
-                rare = convert_run_simd(pt, m, kind, xyz + 3 * k0, t, &r->nonfinite, res_scale,
-                                        res_k, cam_k, &special);
+            if (ps == 16 && ws == 4) {   /* lists the run's specials as it goes */
+                rare = convert_run_simd(pt, m, kind, xyz + 3 * k0, t, k0, res_scale, res, cam,
+                                        a->idx.buf, a->w4v.buf, r);
             } else
 #endif
             {
                 rare = convert_run(pt, m, ps, ws, kind, xyz + 3 * k0, t, &r->nonfinite);
-                special = fourth_words_plain(t, m, res_scale, res_k, cam_k);
+                if (!rare)
+                    special_scan(t, m, k0, res_scale, res, cam, a, r);
             }
-            if (rare) {     /* exact VAX words; the residuals and cameras again from them */
+            if (rare) {     /* exact VAX words: the run's residuals, cameras and specials again */
+                r->special = before;
                 vax_run_exact(pt, m, ps, ws, xyz + 3 * k0, t, r);
-                special = fourth_words_plain(t, m, res_scale, res_k, cam_k);
+                special_scan(t, m, k0, res_scale, res, cam, a, r);
             }
-            if (special)
-                fourth_words_special(t, m, k0, res_scale, res, cam, a->idx.buf, a->w4v.buf, r);
         }
     }
 }
@@ -447,15 +468,19 @@ static RealResult real_loop(const PointArgs *a, int kind, float res_scale)
 {
     RealResult r = {0, 0, 0};
     const Py_ssize_t ps = a->src.strides[1], ws = a->src.strides[2];
+    const int rc = a->have_res || a->have_cam;
     if (ps == 16 && ws == 4) {      /* the layout of every file: constants, vector code */
+#define KIND_LOOP(k) (rc ? real_loop_ws(a, k, res_scale, 16, 4, 1, &r) \
+                         : real_loop_ws(a, k, res_scale, 16, 4, 0, &r))
         if (kind == KIND_IEEE_LE)
-            real_loop_ws(a, KIND_IEEE_LE, res_scale, 16, 4, &r);
+            KIND_LOOP(KIND_IEEE_LE);
         else if (kind == KIND_IEEE_BE)
-            real_loop_ws(a, KIND_IEEE_BE, res_scale, 16, 4, &r);
+            KIND_LOOP(KIND_IEEE_BE);
         else
-            real_loop_ws(a, KIND_VAX, res_scale, 16, 4, &r);
+            KIND_LOOP(KIND_VAX);
+#undef KIND_LOOP
     } else {
-        real_loop_ws(a, kind, res_scale, ps, ws, &r);
+        real_loop_ws(a, kind, res_scale, ps, ws, 1, &r);
     }
     return r;
 }
