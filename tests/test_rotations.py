@@ -159,15 +159,21 @@ def test_hostile_counts_are_bounded(tmp_path) -> None:
 LONG_F, LONG_P = 1999, 2
 
 
+def _long_capture() -> tuple[np.ndarray, np.ndarray]:
+    """The rotations and points of the long file."""
+    rng = np.random.default_rng(1)
+    m = rng.normal(size=(LONG_F * RATIO, R, 4, 4))
+    return m, rng.normal(size=(LONG_F, LONG_P, 3))
+
+
 def _long_file(tmp_path) -> tuple[bytes, dict[str, int]]:
     """A float file with a rotation section after the frames, and where its parts lie,
     from the format's rules: D = (data start - 1) x 512, FB = 4 P x 4 bytes, a rotation is
     17 reals, the section starts at block ROTATION:DATA_START and is padded to a block."""
-    rng = np.random.default_rng(1)
-    m = rng.normal(size=(LONG_F * RATIO, R, 4, 4))
+    m, pts = _long_capture()
     path = str(tmp_path / "rot-long.c3d")
-    c3dlazy.write(path, rng.normal(size=(LONG_F, LONG_P, 3)), point_rate=100.0, rotations=m,
-                  rotation_ratio=RATIO, storage="float")
+    c3dlazy.write(path, pts, point_rate=100.0, rotations=m, rotation_ratio=RATIO,
+                  storage="float")
     data = _read(path)
     d = (struct.unpack("<H", data[16:18])[0] - 1) * 512          # header word 9
     with c3dlazy.open(data) as f:
@@ -281,3 +287,50 @@ def rotation_case(tmp_path, case: str) -> tuple[bytes, list[int]]:
     assert case == "cut"
     cut = data[:g["rot_end"] - 100]
     return cut, [len(cut) - g["data_pad_end"]]
+
+
+# -- a count taken from the size ends where the section starts (C3D-FORMAT.md 5.6, 6.3) ------
+
+def _u16_at(data: bytearray, at: int, *values: int) -> None:
+    data[at:at + 2 * len(values)] = struct.pack(f"<{len(values)}H", *values)
+
+
+def count_from_size_case(tmp_path, how: str) -> tuple[bytes, dict[str, int]]:
+    """The long file with no usable stated frame count, so the count comes from the size:
+    ``saturated`` is ezc3d's long-capture encoding (POINT:FRAMES = -1, header last frame
+    65535; the TRIAL range made invalid: end 0 before start 1), ``truncated`` states 30000
+    frames everywhere (none fits). Returns the bytes and, from the format's rules, the
+    whole frames before the section (block padding included) and the frame bytes."""
+    data, g = _long_file(tmp_path)
+    raw = bytearray(data)
+    with c3dlazy.open(data) as f:
+        at = {k: f.parameters[k].data_offset for k in ("POINT:FRAMES", "TRIAL:ACTUAL_END_FIELD")}
+    n = 65535 if how == "saturated" else 30000
+    _u16_at(raw, at["POINT:FRAMES"], n)                    # 0xFFFF is -1 signed
+    _u16_at(raw, 8, n)                                     # header word 5: last frame
+    _u16_at(raw, at["TRIAL:ACTUAL_END_FIELD"], 0 if how == "saturated" else n, 0)
+    fb = LONG_P * 4 * 4
+    d = g["data_end"] - LONG_F * fb
+    return bytes(raw), {"before": (g["rot_start"] - d) // fb, "fb": fb, **g}
+
+
+@pytest.mark.parametrize("how, code", [("saturated", "FRAMES_SATURATED"),
+                                       ("truncated", "TRUNCATED")])
+def test_count_from_the_size_ends_at_the_rotation_section(tmp_path, monkeypatch, how: str,
+                                                          code: str) -> None:
+    """No usable stated count: the frames are those before the rotation section (its
+    bytes are no frames), less the zero frames of the block padding before it."""
+    data, g = count_from_size_case(tmp_path, how)
+    assert g["before"] > LONG_F                       # premise: padding frames to drop
+    _, pts = _long_capture()
+    with c3dlazy.open(data, mode="lenient") as f:
+        assert f.frame_count == LONG_F
+        np.testing.assert_array_equal(np.asarray(f.points), pts.astype(np.float32))
+        assert f.rotations.shape[0] == LONG_F * RATIO
+        assert f.interpretation["frame_count_source"].startswith("file size")
+        by_code = {d.code: d for d in f.diagnostics}
+        assert by_code[code].chosen == LONG_F, by_code[code]
+        assert (by_code["BLOCK_PADDING"].raw, by_code["BLOCK_PADDING"].chosen) == \
+            (g["before"], LONG_F)
+        assert "rotation section" in by_code[code].message
+    assert _trailing(monkeypatch, lambda: c3dlazy.open(data).close()) == []
