@@ -30,7 +30,8 @@ from .parameters import Parameter, ParameterIndex
 from .unsigned import UnsignedEngine
 
 __all__ = ["ROTATION_BYTES", "FrameLayout", "Peek", "TailPlan", "padding_frames", "report_tail",
-           "resolve_layout", "rotation_after_frames", "rotation_ratio", "tail_plan"]
+           "resolve_layout", "rotation_after_frames", "rotation_geometry", "rotation_ratio",
+           "tail_plan"]
 
 #: ``peek(offset, n)``: ``n`` (<= 512) bytes of the source at ``offset``, for the two rules
 #: that need data bytes (block padding, 6.3; trailing bytes, 5.6). The caller owns the
@@ -485,11 +486,12 @@ def _analog_counts(c: _Ctx, a_par: int | None, point_rate: float,
 
 
 def _frame_count(c: _Ctx, cands: dict[str, int], order: list[str], finfo: dict[str, Any],
-                 d_block: int, fb: int) -> tuple[int, str | None, int | None]:
+                 d_block: int, fb: int, point_rate: float) -> tuple[int, str | None, int | None]:
     """C3D-FORMAT.md 6.3: the first stated count, in order, that fits the file.
 
     Returns ``(frames, source, cap)`` where ``cap`` is the number of whole frames the
-    file holds (``None`` when unknown: a stream, or frames without bytes).
+    file holds (``None`` when unknown: a stream, or frames without bytes); a count taken
+    from the size ends where a rotation section after the frames starts (5.6, 5.9).
     """
     sink, size, limits = c.sink, c.size, c.limits
     start = (d_block - 1) * BLOCK if d_block else 0
@@ -537,23 +539,27 @@ def _frame_count(c: _Ctx, cands: dict[str, int], order: list[str], finfo: dict[s
                     severity=Severity.WARN if fitting else Severity.INFO)
     if fitting:
         return cands[fitting[0]], fitting[0], cap
+    rot = _rotation_bound(c, cap, start, fb, point_rate)
+    if rot is not None:
+        cap = (rot - start) // fb
+    held = "" if rot is None else f" (before the rotation section at byte {rot})"
     if finfo.get("frames_saturated") and not any(k in cands for k in ("long", "trial", "frames")):
-        F = _without_padding(c, cap, start, fb, "the file size, POINT:FRAMES saturated")
+        F = _without_padding(c, cap, start, fb, "the file size, POINT:FRAMES saturated", rot)
         sink.report("FRAMES_SATURATED", "POINT:FRAMES",
                     f"POINT:FRAMES = -1 (saturated) with header last frame 65535; the file "
-                    f"holds {F} frames", raw=-1, chosen=F, severity=Severity.INFO)
+                    f"holds {F} frames{held}", raw=-1, chosen=F, severity=Severity.INFO)
         return F, "file size (POINT:FRAMES saturated)", cap
     if order:
         sink.report("TRUNCATED", "data section",
-                    f"the file holds {cap} whole frames; the smallest declared count is "
+                    f"the file holds {cap} whole frames{held}; the smallest declared count is "
                     f"{min(cands.values())}", raw=cands, chosen=cap, severity=Severity.ERROR,
                     error=TruncatedError, offset=(d_block - 1) * BLOCK + cap * fb)
-        return _without_padding(c, cap, start, fb, "the file size, truncated"), \
+        return _without_padding(c, cap, start, fb, "the file size, truncated", rot), \
             "file size (truncated)", cap
-    F = _without_padding(c, cap, start, fb, "the file size, no count stated")
+    F = _without_padding(c, cap, start, fb, "the file size, no count stated", rot)
     if cap:
         sink.report("FRAMES_FROM_SIZE", "frame count",
-                    f"no frame count stated; {F} frames fit the file", raw=None,
+                    f"no frame count stated; {F} frames fit the file{held}", raw=None,
                     chosen=F, severity=Severity.INFO)
     return F, "file size", cap
 
@@ -597,28 +603,59 @@ def padding_frames(tail: bytes | bytearray | memoryview, tail_start: int, frames
     return count
 
 
-def _without_padding(c: _Ctx, frames: int, start: int, fb: int, rule: str) -> int:
-    """``frames`` (a count taken from the size) minus the block-padding frames, reported."""
+def _without_padding(c: _Ctx, frames: int, start: int, fb: int, rule: str,
+                     rotation: int | None = None) -> int:
+    """``frames`` (a count taken from the size) minus the block-padding frames, reported;
+    the frames end at the end of the file, or where the rotation section that follows
+    them starts (``rotation``, from :func:`_rotation_bound`)."""
     size = c.size
     if c.tail_deferred and frames and fb and size is not None and size % BLOCK == 0:
         c.interp["padding_deferred"] = True     # settled when the final block arrives,
         c.interp["trailing_deferred"] = True    # and the bytes after the last frame with it
         return frames
-    if c.peek is None or size is None or not frames or not fb or size % BLOCK:
-        return frames
-    lo = max(start, size - BLOCK)
-    if lo >= size:
-        return frames
-    k = padding_frames(c.peek(lo, size - lo), lo, frames, fb, start)
+    end = size if rotation is None else rotation
+    k = _padding_at(c, frames, start, fb, end)
     if k:
+        before = "" if rotation is None else " before the rotation section"
         c.sink.report("BLOCK_PADDING", "end of data section",
                       f"{k} trailing all-zero frame(s) of {fb} bytes lie wholly inside the "
-                      f"final 512-byte block: block padding, not frames (C3D-FORMAT.md 6.3, "
-                      f"count from {rule}); {frames - k} frames", raw=frames,
+                      f"final 512-byte block{before}: block padding, not frames (C3D-FORMAT.md "
+                      f"6.3, count from {rule}); {frames - k} frames", raw=frames,
                       chosen=frames - k, severity=Severity.INFO,
                       offset=start + (frames - k) * fb)
         c.interp["padding_frames"] = k
     return frames - k
+
+
+def _padding_at(c: _Ctx, frames: int, start: int, fb: int, end: int | None) -> int:
+    """How many of ``frames`` (from ``start``) are block padding before ``end``."""
+    if c.peek is None or end is None or not frames or not fb or end % BLOCK:
+        return 0
+    lo = max(start, end - BLOCK)
+    if lo >= end:
+        return 0
+    return padding_frames(c.peek(lo, end - lo), lo, frames, fb, start)
+
+
+def _rotation_bound(c: _Ctx, cap: int, start: int, fb: int, point_rate: float) -> int | None:
+    """Where the frames of a count taken from the size end: the start of a rotation
+    section that begins among the ``cap`` whole frames the size gives and that, with the
+    frames before it (less their block padding), is a section after the frames as
+    :func:`rotation_after_frames` has it (5.6, 5.9: its bytes are no frames); ``None``
+    when there is none, or (a pushed input whose final bytes are still to come) when the
+    frame feed settles it (``interp["rotation_deferred"]``)."""
+    geo = rotation_geometry(c.index, c.engine.override, point_rate)
+    if geo is None or not start < geo[0] < start + cap * fb:
+        return None
+    if c.tail_deferred:
+        c.interp["rotation_deferred"] = True    # the bytes before the section are not here
+        return None
+    n = (geo[0] - start) // fb
+    n -= _padding_at(c, n, start, fb, geo[0])
+    if rotation_after_frames(c.index, c.engine.override, n, point_rate, start + n * fb,
+                             c.size) is None:
+        return None
+    return geo[0]
 
 
 def _report_trailing(c: _Ctx, end: int, frames: int, point_rate: float) -> None:
@@ -744,6 +781,19 @@ def rotation_ratio(index: ParameterIndex, point_rate: float) -> int | None:
     return None
 
 
+def rotation_geometry(index: ParameterIndex, override: bool | None, point_rate: float,
+                      ) -> tuple[int, int] | None:
+    """``(start, bytes per point frame)`` of a declared rotation section (5.9: it starts
+    at block ``ROTATION:DATA_START``; ``RATIO`` sub-frames of ``USED`` rotations), or
+    ``None`` when none is declared."""
+    R = _quiet_number(index, "ROTATION:USED", override, unsigned=True)
+    ds = _quiet_number(index, "ROTATION:DATA_START", override, unsigned=True)
+    if not R or ds is None or ds < 2:
+        return None
+    return (int(ds) - 1) * BLOCK, (rotation_ratio(index, point_rate) or 1) * int(R) * \
+        ROTATION_BYTES
+
+
 def rotation_after_frames(index: ParameterIndex, override: bool | None, frames: int,
                           point_rate: float, data_end: int, size: int | None,
                           ) -> tuple[int, int] | None:
@@ -752,12 +802,10 @@ def rotation_after_frames(index: ParameterIndex, override: bool | None, frames: 
     wholly inside the input; ``None`` otherwise. Only such a section moves the end the
     trailing-bytes rule measures from (5.6); an overlapping or truncated one keeps the
     reports of :mod:`c3dlazy.rotations` and the trailing bytes of a file without it."""
-    R = _quiet_number(index, "ROTATION:USED", override, unsigned=True)
-    ds = _quiet_number(index, "ROTATION:DATA_START", override, unsigned=True)
-    if not R or ds is None or ds < 2:
+    geo = rotation_geometry(index, override, point_rate)
+    if geo is None:
         return None
-    fb = (rotation_ratio(index, point_rate) or 1) * int(R) * ROTATION_BYTES
-    start = (int(ds) - 1) * BLOCK
+    start, fb = geo
     end = start + frames * fb
     walk = index.walk
     clear = walk.end <= walk.start or end <= walk.start - 4 or start >= walk.end
@@ -918,7 +966,7 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
                                  where="frame layout")
 
     # -- frame count (6.3) -----------------------------------------------------------
-    F, frame_source, cap = _frame_count(c, cands, order, finfo, d_block, fb)
+    F, frame_source, cap = _frame_count(c, cands, order, finfo, d_block, fb, point_rate)
     if len(set(cands.values())) > 1:
         sink.report("FRAMES_CONFLICT", "frame count", f"frame counts disagree: {cands}; using "
                     f"{F} ({frame_source})", raw=cands, chosen=F, severity=Severity.INFO)

@@ -329,8 +329,9 @@ def test_count_from_the_size_ends_at_the_rotation_section(tmp_path, monkeypatch,
         assert f.rotations.shape[0] == LONG_F * RATIO
         assert f.interpretation["frame_count_source"].startswith("file size")
         by_code = {d.code: d for d in f.diagnostics}
-        assert by_code[code].chosen == LONG_F, by_code[code]
+        # TRUNCATED names the whole frames held, BLOCK_PADDING the padding among them
+        assert by_code[code].chosen == (LONG_F if how == "saturated" else g["before"])
         assert (by_code["BLOCK_PADDING"].raw, by_code["BLOCK_PADDING"].chosen) == \
             (g["before"], LONG_F)
         assert "rotation section" in by_code[code].message
-    assert _trailing(monkeypatch, lambda: c3dlazy.open(data).close()) == []
+    assert _trailing(monkeypatch, lambda: c3dlazy.open(data, mode="lenient").close()) == []
