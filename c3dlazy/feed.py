@@ -11,7 +11,9 @@ allocated from a declared count. Pending bytes are at most one chunk
 calibration sample (``calibration.SAMPLE_BYTES``) and one block held back at the
 end of the data so block padding can be told from frames when the input ends
 (C3D-FORMAT.md 6.3: "read until the stream ends" counts exclude trailing all-zero
-frames inside the final block).
+frames inside the final block). While a rotation section may end the frames of a
+count the input settles (5.6, 5.9), the bytes from the block before its start are
+held until the input shows whether it does: at most the section's own bytes.
 """
 
 from __future__ import annotations
@@ -23,7 +25,13 @@ import numpy as np
 from .calibration import SAMPLE_BYTES
 from .errors import Severity, TruncatedError
 from .header import BLOCK
-from .layout import padding_frames, report_tail, rotation_after_frames, tail_plan
+from .layout import (
+    padding_frames,
+    report_tail,
+    rotation_after_frames,
+    rotation_geometry,
+    tail_plan,
+)
 
 __all__ = ["FrameFeed", "chunk_frames"]
 
@@ -51,6 +59,7 @@ class FrameFeed:
         self._d = lay.data_offset
         self._open_ended = lay.open_ended
         self._F: int | None = None if lay.open_ended else lay.frame_count
+        self._declared = self._F    # the count a TRUNCATED report measures against
         self._k = chunk_frames(frames, self._fb, file.chunk_budget)
         self._at = start            # input offset of the next byte pushed
         self._lo = 0                # next frame to hand out
@@ -69,6 +78,13 @@ class FrameFeed:
         self._settle_padding = bool(file._interp.pop("padding_deferred", False))
         self._trailing_where = ("end of file" if file._interp.pop("trailing_deferred", False)
                                 else "end of stream")
+        # a rotation section that starts among the frames the input may hold: a count
+        # the input settles ends where it starts when the section is all there (a stated
+        # count only when the input ends short of it), as the layout has it for a file
+        self._stated_rot = self._F is not None and lay.file_size is None
+        self._rot = self._pending_rotation(file)
+        self._rot_frames: int | None = None     # frames before it, once its start is here
+        self._bounded = False                   # the frames end at the section
         n = min(self._F or 0, 256, max(1, SAMPLE_BYTES // max(1, self._fb)))
         self._sample = n if lay.analog_per_frame and self._fb else 0
         # no frame to decode (a count of 0): no calibration, as iter_chunks over a file
@@ -111,6 +127,8 @@ class FrameFeed:
         if have is None:
             have = self._have()
         whole = have // self._fb
+        if self._rot is not None:   # none that could be padding before the section
+            whole = min(whole, max(0, (self._rot[0] - BLOCK - self._d) // self._fb - self._lo))
         if self._F is not None:
             whole = min(whole, self._F - self._lo)
             if self._lo + whole == self._F and not self._settle_padding:
@@ -146,7 +164,8 @@ class FrameFeed:
         """The fast path of :meth:`push` for a small piece inside the frames that completes
         nothing: buffer it and return True (else nothing is done: call :meth:`push`)."""
         n = len(data)
-        if self._finished or n > 4096:
+        if self._finished or n > 4096 or (self._rot is not None and
+                                         self._at + n >= self._rot[0]):
             return False
         end = None if self._F is None else self._d + self._F * self._fb
         if self._at + n <= self._d or (end is not None and self._at >= -(-end // BLOCK) * BLOCK):
@@ -173,6 +192,9 @@ class FrameFeed:
         if not self._fb:
             self._mv = memoryview(b"")
             return out
+        if self._rot is not None and self._at >= self._rot[0]:
+            self._keep_rest()
+            self._settle_rotation(final=False)
         if self._sample and self._file._calibration is None:
             self._keep_rest()
             if self._certain() < self._sample:
@@ -214,31 +236,27 @@ class FrameFeed:
         if not self._fb:
             return self._frames_without_bytes()
         self._keep_rest()
+        if self._rot is not None:
+            self._settle_rotation(final=True)
         have = len(self._pend)
         whole = have // self._fb
         if self._F is not None:
             whole = min(whole, self._F - self._lo)
         total = self._lo + whole
-        expected = self._F
+        expected = self._declared
         if self._F is None or total < self._F or self._settle_padding:
             pad = padding_frames(self._pend, self._d + self._lo * self._fb, total, self._fb,
                                   self._d) if have else 0
             if pad:
-                self._sink.report("BLOCK_PADDING", "end of data section",
-                                  f"{pad} trailing all-zero frame(s) of {self._fb} bytes lie "
-                                  "wholly inside the final 512-byte block of the stream: block "
-                                  f"padding, not frames (C3D-FORMAT.md 6.3); {total - pad} "
-                                  "frames", raw=total, chosen=total - pad,
-                                  severity=Severity.INFO, offset=self._d + (total - pad) * self._fb)
+                self._report_padding(pad, total, "final 512-byte block of the stream")
                 whole -= pad
                 total -= pad
-                self._file._interp["padding_frames"] = pad
                 if self._settle_padding and expected is not None:
                     expected -= pad       # a count from the size: padding is not a frame
         if expected is not None and total < expected:
             self._sink.report("TRUNCATED", "data section",
-                              f"the stream ended after {total} of {self._F} declared frames",
-                              raw=self._F, chosen=total, severity=Severity.ERROR,
+                              f"the stream ended after {total} of {self._declared} declared "
+                              "frames", raw=self._declared, chosen=total, severity=Severity.ERROR,
                               error=TruncatedError, offset=self._d + total * self._fb)
         if total:
             self._calibrate(min(self._sample, total))
@@ -260,12 +278,84 @@ class FrameFeed:
             tail.release()
         if self._open_ended:
             self._end_of_stream()
-        elif total < self._F:         # (lenient) the frames present, as for a file
+        elif total != self._file.layout.frame_count:   # (lenient) the frames present
             self._file._count_from_stream(
-                total, "file size (block padding)" if total == expected
-                else "end of stream (truncated)")
+                total, "end of stream (truncated)" if total != expected
+                else "file size (before the rotation section)" if self._bounded
+                else "file size (block padding)")
         self._pend = bytearray()
         return out
+
+    def _report_padding(self, pad: int, total: int, block: str) -> None:
+        self._sink.report("BLOCK_PADDING", "end of data section",
+                          f"{pad} trailing all-zero frame(s) of {self._fb} bytes lie wholly "
+                          f"inside the {block}: block padding, not frames (C3D-FORMAT.md "
+                          f"6.3); {total - pad} frames", raw=total, chosen=total - pad,
+                          severity=Severity.INFO, offset=self._d + (total - pad) * self._fb)
+        self._file._interp["padding_frames"] = pad
+
+    # -- a rotation section after the frames (C3D-FORMAT.md 5.6, 5.9) ---------------------
+    def _pending_rotation(self, file: Any) -> tuple[int, int] | None:
+        """``(start, bytes per frame)`` of a declared rotation section that starts among
+        the frames whose count the input settles (``None``: there is none, or the layout
+        settled it with the file's size)."""
+        lay = file.layout
+        deferred = bool(file._interp.pop("rotation_deferred", False))
+        if not self._fb or not (deferred or lay.file_size is None):
+            return None
+        geo = rotation_geometry(file.parameter_index, file.unsigned.override, lay.point_rate)
+        if geo is None or geo[0] <= self._d:
+            return None
+        if self._F is not None and self._d + self._F * self._fb <= geo[0]:
+            return None             # the frames end before it: nothing to settle
+        return geo
+
+    def _settle_rotation(self, final: bool) -> None:
+        """Called with every byte in ``_pend`` once the input reaches the section's start,
+        and when it ends. The frames end at the section when the input holds all of it
+        (with the frames before it less their block padding); not when the input ends
+        before, nor when a stated count's frames all arrive (it fits: its frames run on)."""
+        assert self._rot is not None
+        start = self._rot[0]
+        if self._stated_rot and self._at >= self._d + (self._F or 0) * self._fb:
+            self._rot = None
+            return
+        if self._at < start:
+            if final:
+                self._rot = None
+            return
+        if self._rot_frames is None:
+            n = (start - self._d) // self._fb
+            tail = memoryview(self._pend)[:start - self._d - self._lo * self._fb]
+            self._rot_frames = n - padding_frames(tail, self._d + self._lo * self._fb, n,
+                                                  self._fb, self._d)
+            tail.release()
+        F = self._rot_frames
+        f = self._file
+        rot = rotation_after_frames(f.parameter_index, f.unsigned.override, F,
+                                    f.layout.point_rate, self._d + F * self._fb, self._at)
+        if rot is None and final:
+            self._rot = None            # the section is not all there: its bytes are frames
+        elif rot is not None and (final or not self._stated_rot):
+            self._end_frames_at(F, rot)
+
+    def _end_frames_at(self, F: int, rot: tuple[int, int]) -> None:
+        """The frames are the ``F`` before the rotation section ``rot``: the bytes after
+        them are its padding, the section and what follows (reported at the end)."""
+        n = (rot[0] - self._d) // self._fb
+        if n > F:
+            self._report_padding(n - F, n, "512-byte block before the rotation section")
+        last_end = self._d + F * self._fb
+        keep = last_end - self._d - self._lo * self._fb
+        self._F, self._rot, self._bounded, self._settle_padding = F, None, True, False
+        if not self._stated_rot:
+            self._declared = F       # a count from the size: these are all its frames
+        self._pads = tuple((lo, hi) for lo, hi, _ in tail_plan(last_end, rot).pads)
+        self._pad_nonzero = [0] * len(self._pads)
+        rest = memoryview(self._pend)[keep:]
+        self._tally(rest, last_end)
+        rest.release()
+        del self._pend[keep:]
 
     def _tail_pads(self, file: Any) -> tuple[tuple[int, int], ...]:
         """The padding regions after the declared frames, with a rotation section the
@@ -292,7 +382,7 @@ class FrameFeed:
         no section there either)."""
         lay = self._file.layout
         rot = rotation_after_frames(self._file.parameter_index, self._file.unsigned.override,
-                                    lay.frame_count, lay.point_rate, last_end, self._at)
+                                    self._F or 0, lay.point_rate, last_end, self._at)
         plan = tail_plan(last_end, rot)
         report_tail(self._sink, self._trailing_where, plan, self._at,
                     self._pad_nonzero[:len(plan.pads)])

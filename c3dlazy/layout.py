@@ -531,18 +531,19 @@ def _frame_count(c: _Ctx, cands: dict[str, int], order: list[str], finfo: dict[s
                         "which do", raw=cands["trial"], chosen=alt)
             cands["trial"] = alt
     fitting = [k for k in order if cands[k] <= cap]
+    # no stated count fits: the count comes from the size, which a rotation section may end
+    rot = None if fitting else _rotation_bound(c, cap, start, fb, point_rate)
+    if rot is not None:
+        cap = (rot - start) // fb
+    held = _held(c, rot)
     if order and cands[order[0]] > cap:
         sink.report("FRAMES_EXCEEDS_FILE", f"frame count ({order[0]})",
-                    f"{order[0]} declares {cands[order[0]]} frames but only {cap} fit the file; "
-                    f"candidates {cands}", raw=cands,
+                    f"{order[0]} declares {cands[order[0]]} frames but only {cap} fit the "
+                    f"file{held}; candidates {cands}", raw=cands,
                     chosen=cands[fitting[0]] if fitting else cap,
                     severity=Severity.WARN if fitting else Severity.INFO)
     if fitting:
         return cands[fitting[0]], fitting[0], cap
-    rot = _rotation_bound(c, cap, start, fb, point_rate)
-    if rot is not None:
-        cap = (rot - start) // fb
-    held = "" if rot is None else f" (before the rotation section at byte {rot})"
     if finfo.get("frames_saturated") and not any(k in cands for k in ("long", "trial", "frames")):
         F = _without_padding(c, cap, start, fb, "the file size, POINT:FRAMES saturated", rot)
         sink.report("FRAMES_SATURATED", "POINT:FRAMES",
@@ -637,6 +638,15 @@ def _padding_at(c: _Ctx, frames: int, start: int, fb: int, end: int | None) -> i
     return padding_frames(c.peek(lo, end - lo), lo, frames, fb, start)
 
 
+def _held(c: _Ctx, rotation: int | None) -> str:
+    """What ends the frames of a count taken from the size, for its report."""
+    if rotation is not None:
+        return f" (before the rotation section at byte {rotation})"
+    if c.interp.get("rotation_deferred"):
+        return " (or fewer: a rotation section may end them; the end of the input settles it)"
+    return ""
+
+
 def _rotation_bound(c: _Ctx, cap: int, start: int, fb: int, point_rate: float) -> int | None:
     """Where the frames of a count taken from the size end: the start of a rotation
     section that begins among the ``cap`` whole frames the size gives and that, with the
@@ -648,7 +658,8 @@ def _rotation_bound(c: _Ctx, cap: int, start: int, fb: int, point_rate: float) -
     if geo is None or not start < geo[0] < start + cap * fb:
         return None
     if c.tail_deferred:
-        c.interp["rotation_deferred"] = True    # the bytes before the section are not here
+        c.interp["rotation_deferred"] = True    # the bytes before the section are not here,
+        c.interp["trailing_deferred"] = True    # so the end is reported with the frame feed's
         return None
     n = (geo[0] - start) // fb
     n -= _padding_at(c, n, start, fb, geo[0])
