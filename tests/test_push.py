@@ -474,3 +474,30 @@ def test_rotation_section_after_the_frames(tmp_path, case: str) -> None:
                 want = [(d.code, d.raw, d.chosen, d.message) for d in f.diagnostics]
             assert [(d.code, d.raw, d.chosen, d.message) for d in r.diagnostics] == want
             assert [d.raw for d in r.diagnostics if d.code == "TRAILING_BYTES"] == raws
+
+
+@pytest.mark.parametrize("how", ["saturated", "truncated"])
+def test_rotation_section_ends_a_count_the_input_settles(tmp_path, how: str) -> None:
+    """No usable stated count (the file's count comes from its size): pushed without its
+    size in any split, the frames end where the rotation section starts once the input
+    holds all of it, as for the file and the stream backend, with the same frames; cut
+    inside the section, its bytes are frames again, as for the file of that size."""
+    from test_rotations import LONG_F, _long_capture, count_from_size_case
+    data, g = count_from_size_case(tmp_path, how)
+    _, pts = _long_capture()
+    tail = [7] * 300 + [1] * 30          # small pieces over the section's start and end
+    around = g["rot_start"] - 150
+    for cuts in ([around, *tail], random_pieces(len(data), random.Random(3), 9000)):
+        r, got, err = assert_push_equals_pull(data, cuts, k=512, what=how)
+        assert err is None and r.frame_count == LONG_F == got[-1].stop
+        np.testing.assert_array_equal(joined(got)["points"], pts.astype(np.float32))
+        codes = [d.code for d in r.diagnostics]
+        assert "BLOCK_PADDING" in codes and "TRAILING_BYTES" not in codes, codes
+        assert ("FRAMES_FROM_STREAM" if how == "saturated" else "TRUNCATED") in codes
+    cut = data[:g["rot_end"] - 100]
+    with c3dlazy.open(cut, mode="lenient") as f:
+        whole = (len(cut) - (g["data_end"] - LONG_F * g["fb"])) // g["fb"]
+        assert f.frame_count == whole > LONG_F        # the format's count: none ends them
+    r, got, err = assert_push_equals_pull(cut, random_pieces(len(cut), random.Random(4), 9000),
+                                          k=512, what=f"{how} cut")
+    assert err is None and r.frame_count == whole == got[-1].stop

@@ -9,6 +9,7 @@ import json
 import random
 import re
 
+import numpy as np
 import pytest
 from conftest import corpus_files, corpus_id, requires_corpus
 from test_block_padding import _file
@@ -143,3 +144,37 @@ def test_rotation_section_after_the_frames_gives_the_record_of_the_file(
     trailing = [json.loads(d)["message"] for d in want["diagnostics"]
                 if json.loads(d)["code"] == "TRAILING_BYTES"]
     assert [int(re.search(r"\d+", m).group()) for m in trailing] == raws, trailing
+
+
+def _without_messages(rec: dict) -> dict:
+    """A record whose diagnostics are compared by code, severity and field only."""
+    out = comparable(rec)
+    out["diagnostics"] = sorted(
+        json.dumps({k: v for k, v in json.loads(d).items() if k != "message"})
+        for d in out["diagnostics"])
+    out["error"] = out["error"] and out["error"]["code"]
+    return out
+
+
+@pytest.mark.parametrize("how", ["saturated", "truncated"])
+@pytest.mark.parametrize("mode", ["lenient", "strict"])
+def test_rotation_section_ends_a_count_from_the_size(tmp_path, how: str, mode: str) -> None:
+    """With its size, a pushed input whose count comes from the size ends its frames at
+    the rotation section as the file does: the same count, frames and diagnostics. (The
+    messages of the count's reports differ: they are written before the final bytes
+    arrive, as for the block padding of such a count.)"""
+    from test_rotations import LONG_F, _long_capture, count_from_size_case
+    data, _ = count_from_size_case(tmp_path, how)
+    path = tmp_path / f"{how}.c3d"
+    path.write_bytes(data)
+    want = verdict.validate(str(path), mode=mode)
+    got = pushed_record(data, mode, size=len(data), seed=len(data))
+    assert _without_messages(got) == _without_messages(want)
+    if mode == "strict" and how == "truncated":
+        assert want["error"]["code"] == "TRUNCATED"
+        return
+    assert got["frames"] == got["frames_read"] == LONG_F
+    r = c3dlazy.PushReader(mode=mode, size=len(data), chunk_frames=700)
+    chunks = [*r.feed(data[:len(data) // 2]), *r.feed(data[len(data) // 2:]), *r.close()]
+    points = np.concatenate([c.points for c in chunks])
+    np.testing.assert_array_equal(points, _long_capture()[1].astype(np.float32))
