@@ -156,7 +156,7 @@ def _without_messages(rec: dict) -> dict:
     return out
 
 
-@pytest.mark.parametrize("how", ["saturated", "truncated"])
+@pytest.mark.parametrize("how", ["saturated", "truncated", "none stated"])
 @pytest.mark.parametrize("mode", ["lenient", "strict"])
 def test_rotation_section_ends_a_count_from_the_size(tmp_path, how: str, mode: str) -> None:
     """With its size, a pushed input whose count comes from the size ends its frames at

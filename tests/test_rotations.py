@@ -299,23 +299,28 @@ def count_from_size_case(tmp_path, how: str) -> tuple[bytes, dict[str, int]]:
     """The long file with no usable stated frame count, so the count comes from the size:
     ``saturated`` is ezc3d's long-capture encoding (POINT:FRAMES = -1, header last frame
     65535; the TRIAL range made invalid: end 0 before start 1), ``truncated`` states 30000
-    frames everywhere (none fits). Returns the bytes and, from the format's rules, the
-    whole frames before the section (block padding included) and the frame bytes."""
+    frames everywhere (none fits), ``none stated`` has no count at all (POINT:FRAMES typed
+    char, header frames 0..0, the TRIAL range invalid). Returns the bytes and, from the
+    format's rules, the whole frames before the section (block padding included) and the
+    frame bytes."""
     data, g = _long_file(tmp_path)
     raw = bytearray(data)
     with c3dlazy.open(data) as f:
         at = {k: f.parameters[k].data_offset for k in ("POINT:FRAMES", "TRIAL:ACTUAL_END_FIELD")}
-    n = 65535 if how == "saturated" else 30000
+    n = {"saturated": 65535, "truncated": 30000, "none stated": 0}[how]
     _u16_at(raw, at["POINT:FRAMES"], n)                    # 0xFFFF is -1 signed
-    _u16_at(raw, 8, n)                                     # header word 5: last frame
-    _u16_at(raw, at["TRIAL:ACTUAL_END_FIELD"], 0 if how == "saturated" else n, 0)
+    _u16_at(raw, 6, 0 if n == 0 else 1, n)                 # header words 4-5: first, last
+    _u16_at(raw, at["TRIAL:ACTUAL_END_FIELD"], n if how == "truncated" else 0, 0)
+    if how == "none stated":
+        raw[at["POINT:FRAMES"] - 2] = 0xFF                 # type byte of a scalar: -1, char
     fb = LONG_P * 4 * 4
     d = g["data_end"] - LONG_F * fb
     return bytes(raw), {"before": (g["rot_start"] - d) // fb, "fb": fb, **g}
 
 
 @pytest.mark.parametrize("how, code", [("saturated", "FRAMES_SATURATED"),
-                                       ("truncated", "TRUNCATED")])
+                                       ("truncated", "TRUNCATED"),
+                                       ("none stated", "FRAMES_FROM_SIZE")])
 def test_count_from_the_size_ends_at_the_rotation_section(tmp_path, monkeypatch, how: str,
                                                           code: str) -> None:
     """No usable stated count: the frames are those before the rotation section (its
@@ -330,7 +335,7 @@ def test_count_from_the_size_ends_at_the_rotation_section(tmp_path, monkeypatch,
         assert f.interpretation["frame_count_source"].startswith("file size")
         by_code = {d.code: d for d in f.diagnostics}
         # TRUNCATED names the whole frames held, BLOCK_PADDING the padding among them
-        assert by_code[code].chosen == (LONG_F if how == "saturated" else g["before"])
+        assert by_code[code].chosen == (g["before"] if how == "truncated" else LONG_F)
         assert (by_code["BLOCK_PADDING"].raw, by_code["BLOCK_PADDING"].chosen) == \
             (g["before"], LONG_F)
         assert "rotation section" in by_code[code].message
