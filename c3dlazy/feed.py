@@ -13,7 +13,8 @@ end of the data so block padding can be told from frames when the input ends
 (C3D-FORMAT.md 6.3: "read until the stream ends" counts exclude trailing all-zero
 frames inside the final block). While a rotation section may end the frames of a
 count the input settles (5.6, 5.9), the bytes from the block before its start are
-held until the input shows whether it does: at most the section's own bytes.
+held until the input shows whether it does, up to ``Limits.max_chunk_bytes`` (then
+they are frames, and that is reported).
 """
 
 from __future__ import annotations
@@ -338,6 +339,18 @@ class FrameFeed:
             self._rot = None            # the section is not all there: its bytes are frames
         elif rot is not None and (final or not self._stated_rot):
             self._end_frames_at(F, rot)
+        elif len(self._pend) > self._file.limits.max_chunk_bytes:
+            self._give_up_rotation(start)
+
+    def _give_up_rotation(self, start: int) -> None:
+        """Holding more bytes to settle the section would let a declared size, not the
+        input, decide the memory: the bytes from its start are read as frames."""
+        self._sink.report("ROTATION_INVALID", "ROTATION:DATA_START",
+                          f"the rotation section at byte {start} is not settled within the "
+                          f"{self._file.limits.max_chunk_bytes} bytes held back "
+                          "(Limits.max_chunk_bytes); its bytes are read as frames",
+                          raw=start, chosen="frames", offset=start)
+        self._rot = None
 
     def _end_frames_at(self, F: int, rot: tuple[int, int]) -> None:
         """The frames are the ``F`` before the rotation section ``rot``: the bytes after

@@ -535,34 +535,41 @@ def _frame_count(c: _Ctx, cands: dict[str, int], order: list[str], finfo: dict[s
     rot = None if fitting else _rotation_bound(c, cap, start, fb, point_rate)
     if rot is not None:
         cap = (rot - start) // fb
-    held = _held(c, rot)
     if order and cands[order[0]] > cap:
         sink.report("FRAMES_EXCEEDS_FILE", f"frame count ({order[0]})",
                     f"{order[0]} declares {cands[order[0]]} frames but only {cap} fit the "
-                    f"file{held}; candidates {cands}", raw=cands,
+                    f"file{_held(c, rot)}; candidates {cands}", raw=cands,
                     chosen=cands[fitting[0]] if fitting else cap,
                     severity=Severity.WARN if fitting else Severity.INFO)
     if fitting:
         return cands[fitting[0]], fitting[0], cap
+    return (*_count_from_size(c, cands, order, finfo, cap, start, fb, rot), cap)
+
+
+def _count_from_size(c: _Ctx, cands: dict[str, int], order: list[str], finfo: dict[str, Any],
+                     cap: int, start: int, fb: int, rot: int | None) -> tuple[int, str]:
+    """No stated count fits: the ``cap`` whole frames from ``start`` (those before the
+    rotation section at ``rot``) less block padding, and the rule that decided (6.3)."""
+    sink, held = c.sink, _held(c, rot)
     if finfo.get("frames_saturated") and not any(k in cands for k in ("long", "trial", "frames")):
         F = _without_padding(c, cap, start, fb, "the file size, POINT:FRAMES saturated", rot)
         sink.report("FRAMES_SATURATED", "POINT:FRAMES",
                     f"POINT:FRAMES = -1 (saturated) with header last frame 65535; the file "
                     f"holds {F} frames{held}", raw=-1, chosen=F, severity=Severity.INFO)
-        return F, "file size (POINT:FRAMES saturated)", cap
+        return F, "file size (POINT:FRAMES saturated)"
     if order:
         sink.report("TRUNCATED", "data section",
                     f"the file holds {cap} whole frames{held}; the smallest declared count is "
                     f"{min(cands.values())}", raw=cands, chosen=cap, severity=Severity.ERROR,
-                    error=TruncatedError, offset=(d_block - 1) * BLOCK + cap * fb)
+                    error=TruncatedError, offset=start + cap * fb)
         return _without_padding(c, cap, start, fb, "the file size, truncated", rot), \
-            "file size (truncated)", cap
+            "file size (truncated)"
     F = _without_padding(c, cap, start, fb, "the file size, no count stated", rot)
     if cap:
         sink.report("FRAMES_FROM_SIZE", "frame count",
                     f"no frame count stated; {F} frames fit the file{held}", raw=None,
                     chosen=F, severity=Severity.INFO)
-    return F, "file size", cap
+    return F, "file size"
 
 
 def padding_frames(tail: bytes | bytearray | memoryview, tail_start: int, frames: int,

@@ -501,3 +501,20 @@ def test_rotation_section_ends_a_count_the_input_settles(tmp_path, how: str) -> 
     r, got, err = assert_push_equals_pull(cut, random_pieces(len(cut), random.Random(4), 9000),
                                           k=512, what=f"{how} cut")
     assert err is None and r.frame_count == whole == got[-1].stop
+
+
+def test_rotation_section_not_held_beyond_the_chunk_budget(tmp_path) -> None:
+    """Settling the section holds its bytes back; past ``Limits.max_chunk_bytes`` (here
+    smaller than the section) the feed stops holding, reads them as frames and says so."""
+    from test_rotations import count_from_size_case
+    data, g = count_from_size_case(tmp_path, "saturated")
+    fb, d = g["fb"], g["data_end"] - 1999 * g["fb"]
+    assert g["rot_end"] - g["rot_start"] > 100_000
+    n = (len(data) - d) // fb          # the whole frames to the end, less its zero padding
+    while d + n * fb - fb >= len(data) - BLOCK and not any(data[d + (n - 1) * fb:d + n * fb]):
+        n -= 1
+    r, got, err = assert_push_equals_pull(data, random_pieces(len(data), random.Random(5), 9000),
+                                          k=512, limits=c3dlazy.Limits(max_chunk_bytes=100_000))
+    assert err is None and r.frame_count == n == got[-1].stop
+    d = next(d for d in r.diagnostics if d.code == "ROTATION_INVALID")
+    assert d.raw == g["rot_start"] and d.chosen == "frames"
