@@ -521,13 +521,91 @@ static PyObject *points_real(PyObject *self, PyObject *args)
     return Py_BuildValue("(nOn)", r.special, r.nonfinite ? Py_False : Py_True, r.reserved);
 }
 
+/* integer points j0..m of one frame (k0: its first point), one at a time */
+static inline __attribute__((always_inline)) void
+int_points(const char *rec, Py_ssize_t j0, Py_ssize_t m, Py_ssize_t k0, int swap, float scale,
+           float res_scale, const Py_ssize_t ps, const Py_ssize_t ws, float *xyz, float *res,
+           uint8_t *cam, int64_t *idx, Py_ssize_t *special)
+{
+    for (Py_ssize_t j = j0; j < m; ++j) {
+        const char *pt = rec + j * ps;
+        const Py_ssize_t k = k0 + j;
+        xyz[3 * k] = (float)load_i16(pt, swap) * scale;
+        xyz[3 * k + 1] = (float)load_i16(pt + ws, swap) * scale;
+        xyz[3 * k + 2] = (float)load_i16(pt + 2 * ws, swap) * scale;
+        const uint16_t word = (uint16_t)load_i16(pt + 3 * ws, swap);
+        if (res) res[k] = (float)(word & 0xFFu) * res_scale;
+        if (cam) cam[k] = (uint8_t)((word >> 8) & 0x7Fu);
+        if (word >> 15)                              /* negative fourth word: invalid */
+            idx[(*special)++] = k;
+    }
+}
+
+#if defined(__SSE2__)
+/* four 8-byte integer point records (x, y, z, w int16) from two vectors: the words as
+ * int32, one vector per point */
+static inline __attribute__((always_inline)) void
+int_words(const char *q, int swap, __m128i *p)
+{
+    for (int h = 0; h < 2; ++h) {
+        __m128i v = _mm_loadu_si128((const __m128i *)(q + 16 * h));
+        if (swap)
+            v = _mm_or_si128(_mm_slli_epi16(v, 8), _mm_srli_epi16(v, 8));
+        p[2 * h] = _mm_srai_epi32(_mm_unpacklo_epi16(v, v), 16);      /* sign-extended */
+        p[2 * h + 1] = _mm_srai_epi32(_mm_unpackhi_epi16(v, v), 16);
+    }
+}
+
+/* int_points for packed 8-byte records, four points at a time (the output order as in
+ * convert_run_simd); returns the first point left for the one-at-a-time tail */
+static inline __attribute__((always_inline)) Py_ssize_t
+int_points_simd(const char *rec, Py_ssize_t m, Py_ssize_t k0, int swap, float scale,
+                float res_scale, float *xyz, float *res, uint8_t *cam, int64_t *idx,
+                Py_ssize_t *special)
+{
+    const __m128 sc = _mm_set1_ps(scale), rs = _mm_set1_ps(res_scale);
+    Py_ssize_t j = 0;
+    for (; j + 4 <= m; j += 4) {
+        __m128i w[4];
+        int_words(rec + 8 * j, swap, w);
+        __m128 p[4];
+        for (int i = 0; i < 4; ++i)
+            p[i] = _mm_mul_ps(_mm_cvtepi32_ps(w[i]), sc);   /* exact int16 -> float32, x scale */
+        float *o = xyz + 3 * (k0 + j);
+        const __m128 zx01 = _mm_shuffle_ps(p[0], p[1], _MM_SHUFFLE(0, 0, 2, 2));
+        const __m128 zx23 = _mm_shuffle_ps(p[2], p[3], _MM_SHUFFLE(0, 0, 2, 2));
+        _mm_storeu_ps(o, _mm_shuffle_ps(p[0], zx01, _MM_SHUFFLE(2, 0, 1, 0)));
+        _mm_storeu_ps(o + 4, _mm_shuffle_ps(p[1], p[2], _MM_SHUFFLE(1, 0, 2, 1)));
+        _mm_storeu_ps(o + 8, _mm_shuffle_ps(zx23, p[3], _MM_SHUFFLE(2, 1, 2, 0)));
+        const __m128i w4 = _mm_castps_si128(_mm_movehl_ps(
+            _mm_unpackhi_ps(_mm_castsi128_ps(w[2]), _mm_castsi128_ps(w[3])),
+            _mm_unpackhi_ps(_mm_castsi128_ps(w[0]), _mm_castsi128_ps(w[1]))));
+        if (res)
+            _mm_storeu_ps(res + k0 + j, _mm_mul_ps(_mm_cvtepi32_ps(
+                _mm_and_si128(w4, _mm_set1_epi32(0xFF))), rs));
+        if (cam) {
+            const __m128i c = _mm_and_si128(_mm_srai_epi32(w4, 8), _mm_set1_epi32(0x7F));
+            const int packed = _mm_cvtsi128_si32(_mm_packus_epi16(_mm_packs_epi32(c, c), c));
+            memcpy(cam + k0 + j, &packed, 4);
+        }
+        const int mask = _mm_movemask_ps(_mm_castsi128_ps(w4));      /* the sign bits */
+        if (mask)
+            for (int b = 0; b < 4; ++b)
+                if (mask & (1 << b))
+                    idx[(*special)++] = k0 + j + b;
+    }
+    return j;
+}
+#endif
+
 static inline __attribute__((always_inline)) Py_ssize_t
 int_loop_ws(const PointArgs *a, int swap, float scale, float res_scale, const Py_ssize_t ps,
-            const Py_ssize_t ws)
+            const Py_ssize_t ws, const int rc)
 {
     float *xyz = a->xyz.buf;
-    float *res = a->have_res ? a->res.buf : NULL;
-    uint8_t *cam = a->have_cam ? a->cam.buf : NULL;
+    /* rc: residuals or cameras wanted (a constant 0 drops their code from the loop) */
+    float *res = rc && a->have_res ? a->res.buf : NULL;
+    uint8_t *cam = rc && a->have_cam ? a->cam.buf : NULL;
     int64_t *idx = a->idx.buf;
     Py_ssize_t special = 0;
     const Py_ssize_t span = a->p * ps, ahead = frames_ahead(span, ps == 4 * ws);
@@ -536,23 +614,14 @@ int_loop_ws(const PointArgs *a, int swap, float scale, float res_scale, const Py
         if (ahead && f + ahead < a->n)
             prefetch_span(rec + ahead * a->src.strides[0], span);
         const Py_ssize_t k0 = f * a->p;
-        uint32_t flagged = 0;
-        for (Py_ssize_t j = 0; j < a->p; ++j) {
-            const char *pt = rec + j * ps;
-            const Py_ssize_t k = k0 + j;
-            xyz[3 * k] = (float)load_i16(pt, swap) * scale;
-            xyz[3 * k + 1] = (float)load_i16(pt + ws, swap) * scale;
-            xyz[3 * k + 2] = (float)load_i16(pt + 2 * ws, swap) * scale;
-            const uint16_t word = (uint16_t)load_i16(pt + 3 * ws, swap);
-            flagged |= word >> 15;
-            if (res) res[k] = (float)(word & 0xFFu) * res_scale;
-            if (cam) cam[k] = (uint8_t)((word >> 8) & 0x7Fu);
-        }
-        if (!flagged)
-            continue;
-        for (Py_ssize_t j = 0; j < a->p; ++j)      /* negative fourth words: invalid */
-            if (load_i16(rec + j * ps + 3 * ws, swap) < 0)
-                idx[special++] = k0 + j;
+        Py_ssize_t j = 0;
+#if defined(__SSE2__)
+        if (ps == 8 && ws == 2)
+            j = int_points_simd(rec, a->p, k0, swap, scale, res_scale, xyz, res, cam, idx,
+                                &special);
+#endif
+        int_points(rec, j, a->p, k0, swap, scale, res_scale, ps, ws, xyz, res, cam, idx,
+                   &special);
     }
     return special;
 }
@@ -560,11 +629,15 @@ int_loop_ws(const PointArgs *a, int swap, float scale, float res_scale, const Py
 static Py_ssize_t int_loop(const PointArgs *a, int big, float scale, float res_scale)
 {
     const int swap = big != HOST_BIG;
+    const int rc = a->have_res || a->have_cam;
     const Py_ssize_t ps = a->src.strides[1], ws = a->src.strides[2];
-    if (ps == 8 && ws == 2)         /* the layout of every file: constants, vector code */
-        return swap ? int_loop_ws(a, 1, scale, res_scale, 8, 2)
-                    : int_loop_ws(a, 0, scale, res_scale, 8, 2);
-    return int_loop_ws(a, swap, scale, res_scale, ps, ws);
+    if (ps == 8 && ws == 2) {       /* the layout of every file: constants, vector code */
+#define INT_LOOP(sw) (rc ? int_loop_ws(a, sw, scale, res_scale, 8, 2, 1) \
+                         : int_loop_ws(a, sw, scale, res_scale, 8, 2, 0))
+        return swap ? INT_LOOP(1) : INT_LOOP(0);
+#undef INT_LOOP
+    }
+    return int_loop_ws(a, swap, scale, res_scale, ps, ws, 1);
 }
 
 PyDoc_STRVAR(points_int_doc,
