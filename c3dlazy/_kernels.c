@@ -704,7 +704,11 @@ static Py_ssize_t vax_loop(const Py_buffer *s, uint32_t *out)
         }
         return reserved;
     }
+    /* a selection of channels: the frame's analog block is still read line by line */
+    const Py_ssize_t block = n1 * s1, ahead = frames_ahead(block, s1 > 0 && s1 <= 64 * 4);
     for (Py_ssize_t i = 0; i < n0; ++i) {
+        if (ahead && i + ahead < n0)
+            prefetch_span(base + (i + ahead) * s0, block);
         for (Py_ssize_t j = 0; j < n1; ++j, k += m) {
             const char *b = base + i * s0 + j * s1;
             if (s2 == 4) {
