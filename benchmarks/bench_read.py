@@ -20,7 +20,7 @@ import os
 
 import numpy as np
 import pytest
-from compare import baseline, baseline_open, best, make_file
+from compare import baseline, baseline_open, best, make_file, with_numpy_path
 
 import c3dlazy
 from c3dlazy import _accel
@@ -97,13 +97,13 @@ def numpy_path():
     _accel.use_kernels(previous)
 
 
-def test_read_all_numpy_path(benchmark, capture, numpy_path):
+def test_read_allwith_numpy_path(benchmark, capture, numpy_path):
     kind, _path, f = capture
     _tag(benchmark, kind)
     benchmark(lambda: (np.asarray(f.points), np.asarray(f.analogs)))
 
 
-def test_iter_chunks_numpy_path(benchmark, capture, numpy_path):
+def test_iter_chunkswith_numpy_path(benchmark, capture, numpy_path):
     kind, _path, f = capture
     _tag(benchmark, kind)
     benchmark(lambda: [None for _ in f.iter_chunks()])
@@ -167,14 +167,6 @@ def test_baseline_open(benchmark, capture):
     benchmark(baseline_open, path)
 
 
-def _numpy(fn):
-    previous = _accel.use_kernels(False)
-    try:
-        return fn()
-    finally:
-        _accel.use_kernels(previous)
-
-
 def test_ratios(capture, record_property):
     """Every task interleaved with the baseline; ratio limits checked outside quick mode."""
     kind, path, f = capture
@@ -200,9 +192,9 @@ def test_ratios(capture, record_property):
         # what the compiled kernels give: the numpy path over them (they must not lose)
         k_all, n_all, k_stream, n_stream = best([
             lambda: (np.asarray(f.points), np.asarray(f.analogs)),
-            lambda: _numpy(lambda: (np.asarray(f.points), np.asarray(f.analogs))),
+            lambda: with_numpy_path(lambda: (np.asarray(f.points), np.asarray(f.analogs))),
             lambda: [None for _ in f.iter_chunks()],
-            lambda: _numpy(lambda: [None for _ in f.iter_chunks()])], rounds)
+            lambda: with_numpy_path(lambda: [None for _ in f.iter_chunks()])], rounds)
         ratios["kernel_read_all"], ratios["kernel_stream"] = k_all / n_all, k_stream / n_stream
     # open is ~0.3 ms: more rounds for the same confidence
     bo, co = best([lambda: baseline_open(path), lambda: c3dlazy.open(path).close()], rounds * 5)

@@ -104,7 +104,7 @@ def _one_thread(fn):
         parallel.set_decode_threads(None)
 
 
-def _numpy_path(fn):
+def with_numpy_path(fn):
     """``fn`` with the numpy decode path (the reference) instead of the compiled kernels."""
     previous = _accel.use_kernels(False)
     try:
@@ -204,8 +204,8 @@ def run_local(path: Path, repeat: int) -> dict[str, float]:
         r["kernels"] = _accel.kernels() is not None
         if r["kernels"]:      # the numpy path (the reference) in the same run
             b, k_all, np_all, k_stream, np_stream = best([
-                lambda: baseline(path, f), whole, lambda: _numpy_path(whole), stream,
-                lambda: _numpy_path(stream)], repeat)
+                lambda: baseline(path, f), whole, lambda: with_numpy_path(whole), stream,
+                lambda: with_numpy_path(stream)], repeat)
             r["numpy_read_all"], r["numpy_read_vs_kernels"] = np_all / b, np_all / k_all
             r["numpy_stream"], r["numpy_stream_vs_kernels"] = np_stream / b, np_stream / k_stream
         # what the second core gives: the same read with decoding kept in one thread

@@ -3,6 +3,9 @@ compiled kernels): values bit for bit, diagnostics in order, verdicts and errors
 
 from __future__ import annotations
 
+import random
+from collections.abc import Iterator
+
 import numpy as np
 
 import c3dlazy
@@ -38,3 +41,17 @@ def assert_same(a, b) -> None:
         assert s1 == s2 and p1.tobytes() == p2.tobytes() and a1.tobytes() == a2.tobytes()
     assert verdict_a == verdict_b
     assert diags_a == diags_b                    # the same reports, in the same order
+
+
+def mutants(count: int, seed: int) -> Iterator[tuple[bytes, str]]:
+    """``count`` mutation chains (1-3 mutations) of the fuzz seeds, with the mode to read
+    each in (strict and lenient in turn)."""
+    from fuzz import mutate, seeds
+    bases = seeds.generated()
+    names = sorted(bases)
+    rng = random.Random(seed)
+    for i in range(count):
+        data = bases[names[i % len(names)]]
+        for _ in range(rng.randint(1, 3)):
+            data, _ = mutate.mutate(data, rng)
+        yield data, "strict" if i % 2 else "lenient"

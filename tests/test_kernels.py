@@ -10,7 +10,6 @@ flag statistics and errors.
 from __future__ import annotations
 
 import os
-import random
 import subprocess
 import sys
 from pathlib import Path
@@ -19,7 +18,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from conftest import CORPUS, corpus_files, corpus_id
-from decodecheck import assert_same, everything
+from decodecheck import assert_same, everything, mutants
 
 from c3dlazy import _accel, decode
 from c3dlazy.errors import Diagnostics
@@ -83,16 +82,8 @@ def test_hostile_inputs_decode_the_same(path, mode, paths):
 @needs_kernels
 def test_mutants_decode_the_same(paths):
     """200 mutation chains of the fuzz seeds, both modes."""
-    from fuzz import mutate, seeds
-    bases = seeds.generated()
-    names = sorted(bases)
-    rng = random.Random(15)
     with_points = 0
-    for i in range(200):
-        data = bases[names[i % len(names)]]
-        for _ in range(rng.randint(1, 3)):
-            data, _ = mutate.mutate(data, rng)
-        mode = "strict" if i % 2 else "lenient"
+    for data, mode in mutants(200, seed=15):
         one, other = both(paths, lambda d=data, m=mode: everything(d, m))
         assert_same(one, other)
         with_points += one[0] != "error" and one[0][0].size > 0

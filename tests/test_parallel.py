@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import CORPUS, corpus_files, corpus_id
-from decodecheck import assert_same, everything
+from decodecheck import assert_same, everything, mutants
 
 import c3dlazy
 from c3dlazy import decode, parallel
@@ -209,18 +209,8 @@ def test_thread_setting_is_checked(monkeypatch):
 def test_mutants_decode_the_same_in_many_threads(threads):
     """300 mutation chains of the fuzz seeds (both modes): a split decode equals one thread,
     values, diagnostics, verdict and error alike."""
-    import random
-
-    from fuzz import mutate, seeds
-    bases = seeds.generated()
-    names = sorted(bases)
-    rng = random.Random(14)
     with_points = 0
-    for i in range(300):
-        data = bases[names[i % len(names)]]
-        for _ in range(rng.randint(1, 3)):
-            data, _ = mutate.mutate(data, rng)
-        mode = "strict" if i % 2 else "lenient"
+    for data, mode in mutants(300, seed=14):
         threads(1)
         one = everything(data, mode)
         threads(4)
