@@ -190,6 +190,12 @@ class _RangeWork:
     def once(self, code: str, message: str, raw, chosen, severity=Severity.WARN) -> None:
         self.reports.append((code, message, raw, chosen, severity))
 
+    def reserved(self, count: int) -> None:
+        """Report a block's VAX reserved operands (read as NaN), if it had any."""
+        if count:
+            self.once("DEC_RESERVED_OPERAND",
+                      f"{count} VAX reserved operands in frame data read as NaN", count, "nan")
+
 
 class PointDecoder:
     """Decodes the point block of frame records for one file (holds the report-once state)."""
@@ -347,10 +353,7 @@ class PointDecoder:
         kind = _REAL_KIND[self.layout.processor]
         count, finite, reserved = kernels.points_real(raw, kind, self.scale, xyz, res, cam,
                                                       idx, w4v)
-        if reserved:
-            work.once("DEC_RESERVED_OPERAND",
-                      f"{reserved} VAX reserved operands in frame data read as NaN",
-                      reserved, "nan")
+        work.reserved(reserved)
         special = idx[:count]
         flagged, unknown = self._classify_specials(w4v[:count], special, xyz, work)
         return flagged, unknown, finite
@@ -381,10 +384,7 @@ class PointDecoder:
             _vals, reserved = vax_to_ieee(raw, out=recs)
             compact_xyz(recs, xyz)
             np.copyto(w4, recs[..., 3])
-            if reserved:
-                scratch.once("DEC_RESERVED_OPERAND",
-                             f"{reserved} VAX reserved operands in frame data read as NaN",
-                             reserved, "nan")
+            scratch.reserved(reserved)
         else:
             compact_xyz(raw, xyz)
             if self.layout.processor == "mips":
