@@ -25,14 +25,9 @@ import numpy as np
 
 from .calibration import SAMPLE_BYTES
 from .errors import Severity, TruncatedError
+from .feed_end import InputEnd
 from .header import BLOCK
-from .layout import (
-    padding_frames,
-    report_tail,
-    rotation_after_frames,
-    rotation_geometry,
-    tail_plan,
-)
+from .layout import padding_frames
 
 __all__ = ["FrameFeed", "chunk_frames"]
 
@@ -45,7 +40,7 @@ def chunk_frames(frames: int, frame_bytes: int, budget: int) -> int:
     return max(1, min(frames, budget // frame_bytes))
 
 
-class FrameFeed:
+class FrameFeed(InputEnd):
     """Turns frame bytes pushed in order into :class:`~c3dlazy.file.Chunk` objects.
 
     ``file`` is the open :class:`~c3dlazy.C3DFile` (layout, sink, decode, calibration);
@@ -286,125 +281,6 @@ class FrameFeed:
                 else "file size (block padding)")
         self._pend = bytearray()
         return out
-
-    def _report_padding(self, pad: int, total: int, block: str) -> None:
-        self._sink.report("BLOCK_PADDING", "end of data section",
-                          f"{pad} trailing all-zero frame(s) of {self._fb} bytes lie wholly "
-                          f"inside the {block}: block padding, not frames (C3D-FORMAT.md "
-                          f"6.3); {total - pad} frames", raw=total, chosen=total - pad,
-                          severity=Severity.INFO, offset=self._d + (total - pad) * self._fb)
-        self._file._interp["padding_frames"] = pad
-
-    # -- a rotation section after the frames (C3D-FORMAT.md 5.6, 5.9) ---------------------
-    def _pending_rotation(self, file: Any) -> tuple[int, int] | None:
-        """``(start, bytes per frame)`` of a declared rotation section that starts among
-        the frames whose count the input settles (``None``: there is none, or the layout
-        settled it with the file's size)."""
-        lay = file.layout
-        deferred = bool(file._interp.pop("rotation_deferred", False))
-        if not self._fb or not (deferred or lay.file_size is None):
-            return None
-        geo = rotation_geometry(file.parameter_index, file.unsigned.override, lay.point_rate)
-        if geo is None or geo[0] <= self._d:
-            return None
-        if self._F is not None and self._d + self._F * self._fb <= geo[0]:
-            return None             # the frames end before it: nothing to settle
-        return geo
-
-    def _settle_rotation(self, final: bool) -> None:
-        """Called with every byte in ``_pend`` once the input reaches the section's start,
-        and when it ends. The frames end at the section when the input holds all of it
-        (with the frames before it less their block padding); not when the input ends
-        before, nor when a stated count's frames all arrive (it fits: its frames run on)."""
-        assert self._rot is not None
-        start = self._rot[0]
-        if self._stated_rot and self._at >= self._d + (self._F or 0) * self._fb:
-            self._rot = None
-            return
-        if self._at < start:
-            if final:
-                self._rot = None
-            return
-        if self._rot_frames is None:
-            n = (start - self._d) // self._fb
-            tail = memoryview(self._pend)[:start - self._d - self._lo * self._fb]
-            self._rot_frames = n - padding_frames(tail, self._d + self._lo * self._fb, n,
-                                                  self._fb, self._d)
-            tail.release()
-        F = self._rot_frames
-        f = self._file
-        rot = rotation_after_frames(f.parameter_index, f.unsigned.override, F,
-                                    f.layout.point_rate, self._d + F * self._fb, self._at)
-        if rot is None and final:
-            self._rot = None            # the section is not all there: its bytes are frames
-        elif rot is not None and (final or not self._stated_rot):
-            self._end_frames_at(F, rot)
-        elif len(self._pend) > self._file.limits.max_chunk_bytes:
-            self._give_up_rotation(start)
-
-    def _give_up_rotation(self, start: int) -> None:
-        """Holding more bytes to settle the section would let a declared size, not the
-        input, decide the memory: the bytes from its start are read as frames."""
-        self._sink.report("ROTATION_INVALID", "ROTATION:DATA_START",
-                          f"the rotation section at byte {start} is not settled within the "
-                          f"{self._file.limits.max_chunk_bytes} bytes held back "
-                          "(Limits.max_chunk_bytes); its bytes are read as frames",
-                          raw=start, chosen="frames", offset=start)
-        self._rot = None
-
-    def _end_frames_at(self, F: int, rot: tuple[int, int]) -> None:
-        """The frames are the ``F`` before the rotation section ``rot``: the bytes after
-        them are its padding, the section and what follows (reported at the end)."""
-        n = (rot[0] - self._d) // self._fb
-        if n > F:
-            self._report_padding(n - F, n, "512-byte block before the rotation section")
-        last_end = self._d + F * self._fb
-        keep = last_end - self._d - self._lo * self._fb
-        self._F, self._rot, self._bounded, self._settle_padding = F, None, True, False
-        if not self._stated_rot:
-            self._declared = F       # a count from the size: these are all its frames
-        self._pads = tuple((lo, hi) for lo, hi, _ in tail_plan(last_end, rot).pads)
-        self._pad_nonzero = [0] * len(self._pads)
-        rest = memoryview(self._pend)[keep:]
-        self._tally(rest, last_end)
-        rest.release()
-        del self._pend[keep:]
-
-    def _tail_pads(self, file: Any) -> tuple[tuple[int, int], ...]:
-        """The padding regions after the declared frames, with a rotation section the
-        parameters place after them (its fit in the input is only known at the end)."""
-        end = self._d + (self._F or 0) * self._fb
-        lay = file.layout
-        rot = rotation_after_frames(file.parameter_index, file.unsigned.override,
-                                    lay.frame_count, lay.point_rate, end, None)
-        return tuple((lo, hi) for lo, hi, _ in tail_plan(end, rot).pads)
-
-    def _tally(self, mv: memoryview, at: int) -> None:
-        """Count the non-zero bytes of ``mv`` (input offset ``at``) inside the padding."""
-        if not self._pads or at >= self._pads[-1][1]:
-            return              # past the last padding (the regions are in input order)
-        for i, (lo, hi) in enumerate(self._pads):
-            a, b = max(lo, at) - at, min(hi, at + len(mv)) - at
-            if a < b:
-                part = mv[a:b]
-                self._pad_nonzero[i] += len(part) - bytes(part).count(0)
-
-    def _trailing_declared(self, last_end: int) -> None:
-        """Every declared frame arrived: the bytes after them, reported as the layout does
-        for a file of the size the input had (a rotation section that does not fit it is
-        no section there either)."""
-        lay = self._file.layout
-        rot = rotation_after_frames(self._file.parameter_index, self._file.unsigned.override,
-                                    self._F or 0, lay.point_rate, last_end, self._at)
-        plan = tail_plan(last_end, rot)
-        report_tail(self._sink, self._trailing_where, plan, self._at,
-                    self._pad_nonzero[:len(plan.pads)])
-
-    def _trailing(self, last_end: int, n: int, pad_nonzero: int) -> None:
-        """Bytes after the last frame: zero padding to the next block is the normal layout
-        (C3D-FORMAT.md 5.6); reported are the bytes beyond it and non-zero padding."""
-        report_tail(self._sink, self._trailing_where, tail_plan(last_end, None),
-                    last_end + n, [pad_nonzero])
 
     def _end_of_stream(self) -> None:
         self._sink.report("FRAMES_FROM_STREAM", "frame count",
