@@ -12,8 +12,13 @@
 #include <Python.h>
 #include <stdint.h>
 #include <string.h>
-#if defined(__SSE2__)
+/* SSE2 where the compiler targets it (every x86-64); -DC3DLAZY_NO_SIMD builds the plain C
+ * loops that other processors run, so that x86-64 CI tests them too */
+#if defined(__SSE2__) && !defined(C3DLAZY_NO_SIMD)
+#define USE_SSE2 1
 #include <emmintrin.h>
+#else
+#define USE_SSE2 0
 #endif
 
 #if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_BIG_ENDIAN__
@@ -298,7 +303,7 @@ static void fourth_words_special(const uint32_t *t, Py_ssize_t m, Py_ssize_t k0,
             one_special(as_float(t[j]), k0 + j, res_scale, res, cam, idx, w4v, r);
 }
 
-#if defined(__SSE2__)
+#if USE_SSE2
 /* one 16-byte point record (x, y, z, w words) as native words of its kind */
 static inline __attribute__((always_inline)) __m128i
 simd_word(__m128i v, int kind, __m128i *rare)
@@ -444,7 +449,7 @@ real_loop_ws(const PointArgs *a, int kind, float res_scale, const Py_ssize_t ps,
             const char *pt = rec + j0 * ps;
             const Py_ssize_t before = r->special;
             uint32_t rare;
-#if defined(__SSE2__)
+#if USE_SSE2
             if (ps == 16 && ws == 4) {   /* lists the run's specials as it goes */
                 rare = convert_run_simd(pt, m, kind, xyz + 3 * k0, t, k0, res_scale, res, cam,
                                         a->idx.buf, a->w4v.buf, r);
@@ -541,7 +546,7 @@ int_points(const char *rec, Py_ssize_t j0, Py_ssize_t m, Py_ssize_t k0, int swap
     }
 }
 
-#if defined(__SSE2__)
+#if USE_SSE2
 /* four 8-byte integer point records (x, y, z, w int16) from two vectors: the words as
  * int32, one vector per point */
 static inline __attribute__((always_inline)) void
@@ -615,7 +620,7 @@ int_loop_ws(const PointArgs *a, int swap, float scale, float res_scale, const Py
             prefetch_span(rec + ahead * a->src.strides[0], span);
         const Py_ssize_t k0 = f * a->p;
         Py_ssize_t j = 0;
-#if defined(__SSE2__)
+#if USE_SSE2
         if (ps == 8 && ws == 2)
             j = int_points_simd(rec, a->p, k0, swap, scale, res_scale, xyz, res, cam, idx,
                                 &special);
@@ -671,7 +676,7 @@ static PyObject *points_int(PyObject *self, PyObject *args)
 static Py_ssize_t vax_row(const char *p, Py_ssize_t m, uint32_t *out)
 {
     Py_ssize_t reserved = 0, c = 0;
-#if defined(__SSE2__)
+#if USE_SSE2
     for (; c + 4 <= m; c += 4) {
         __m128i rare = _mm_setzero_si128();
         const __m128i v = simd_word(_mm_loadu_si128((const __m128i *)(p + 4 * c)), KIND_VAX,
