@@ -12,7 +12,14 @@ from __future__ import annotations
 from typing import Any
 
 from .errors import Severity
-from .layout import padding_frames, report_tail, rotation_after_frames, rotation_geometry, tail_plan
+from .layout import (
+    padding_frames,
+    report_tail,
+    rotation_after_frames,
+    rotation_geometry,
+    section_after,
+    tail_plan,
+)
 
 __all__ = ["InputEnd"]
 
@@ -84,9 +91,9 @@ class InputEnd:
                                                   self._fb, self._d)
             tail.release()
         F = self._rot_frames
-        f = self._file
-        rot = rotation_after_frames(f.parameter_index, f.unsigned.override, F,
-                                    f.layout.point_rate, self._d + F * self._fb, self._at)
+        # the geometry found at the start is kept: only the fit changes as bytes arrive
+        rot = section_after(self._rot, self._file.parameter_index.walk, F,
+                            self._d + F * self._fb, self._at)
         if rot is None and final:
             self._rot = None            # the section is not all there: its bytes are frames
         elif rot is not None and (final or not self._stated_rot):

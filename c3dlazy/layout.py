@@ -31,6 +31,7 @@ from .unsigned import UnsignedEngine
 
 __all__ = ["ROTATION_BYTES", "FrameLayout", "Peek", "TailPlan", "padding_frames", "report_tail",
            "resolve_layout", "rotation_after_frames", "rotation_geometry", "rotation_ratio",
+           "section_after", "section_geometry",
            "tail_plan"]
 
 #: ``peek(offset, n)``: ``n`` (<= 512) bytes of the source at ``offset``, for the two rules
@@ -670,8 +671,7 @@ def _rotation_bound(c: _Ctx, cap: int, start: int, fb: int, point_rate: float) -
         return None
     n = (geo[0] - start) // fb
     n -= _padding_at(c, n, start, fb, geo[0])
-    if rotation_after_frames(c.index, c.engine.override, n, point_rate, start + n * fb,
-                             c.size) is None:
+    if section_after(geo, c.index.walk, n, start + n * fb, c.size) is None:
         return None
     return geo[0]
 
@@ -799,17 +799,22 @@ def rotation_ratio(index: ParameterIndex, point_rate: float) -> int | None:
     return None
 
 
+def section_geometry(data_start: float, used: int, ratio: int) -> tuple[int, int]:
+    """``(start, bytes per point frame)`` of a rotation section (5.9): it starts at block
+    ``ROTATION:DATA_START`` and holds ``RATIO`` sub-frames of ``USED`` 68-byte rotations
+    per point frame. (The rotation reader applies the same rule.)"""
+    return (int(data_start) - 1) * BLOCK, ratio * used * ROTATION_BYTES
+
+
 def rotation_geometry(index: ParameterIndex, override: bool | None, point_rate: float,
                       ) -> tuple[int, int] | None:
-    """``(start, bytes per point frame)`` of a declared rotation section (5.9: it starts
-    at block ``ROTATION:DATA_START``; ``RATIO`` sub-frames of ``USED`` rotations), or
-    ``None`` when none is declared."""
+    """:func:`section_geometry` of the declared rotation section, or ``None`` when none is
+    declared (read without recording evidence)."""
     R = _quiet_number(index, "ROTATION:USED", override, unsigned=True)
     ds = _quiet_number(index, "ROTATION:DATA_START", override, unsigned=True)
     if not R or ds is None or ds < 2:
         return None
-    return (int(ds) - 1) * BLOCK, (rotation_ratio(index, point_rate) or 1) * int(R) * \
-        ROTATION_BYTES
+    return section_geometry(ds, int(R), rotation_ratio(index, point_rate) or 1)
 
 
 def rotation_after_frames(index: ParameterIndex, override: bool | None, frames: int,
@@ -821,11 +826,15 @@ def rotation_after_frames(index: ParameterIndex, override: bool | None, frames: 
     trailing-bytes rule measures from (5.6); an overlapping or truncated one keeps the
     reports of :mod:`c3dlazy.rotations` and the trailing bytes of a file without it."""
     geo = rotation_geometry(index, override, point_rate)
-    if geo is None:
-        return None
+    return None if geo is None else section_after(geo, index.walk, frames, data_end, size)
+
+
+def section_after(geo: tuple[int, int], walk: Any, frames: int, data_end: int,
+                  size: int | None) -> tuple[int, int] | None:
+    """:func:`rotation_after_frames` for a section whose geometry is known (``geo``,
+    from :func:`rotation_geometry`); ``walk`` is the parameter walk."""
     start, fb = geo
     end = start + frames * fb
-    walk = index.walk
     clear = walk.end <= walk.start or end <= walk.start - 4 or start >= walk.end
     if end == start or start < data_end or not clear or (size is not None and end > size):
         return None

@@ -19,8 +19,7 @@ import numpy as np
 
 from .arrays import LazyArray
 from .errors import C3DError, Diagnostics, InvalidDataError, Severity, TruncatedError, guard
-from .header import BLOCK
-from .layout import ROTATION_BYTES, rotation_ratio
+from .layout import ROTATION_BYTES, rotation_ratio, section_geometry
 from .source import StreamSource
 
 __all__ = ["ROTATION_BYTES", "Rotations", "read_rotations"]
@@ -182,8 +181,7 @@ def read_rotations(f: Any, source: Any, sink: Diagnostics) -> Rotations | None:
                         f"{ds} does not point past the header; no rotations read", raw=ds,
                         chosen=0, severity=Severity.ERROR, error=InvalidDataError)
             R = 0
-        start = (int(ds) - 1) * BLOCK if R and ds is not None else 0
-        fb = ratio * R * ROTATION_BYTES
+        start, fb = section_geometry(ds, R, ratio) if R and ds is not None else (0, 0)
         frames = _frames(f, source, start, fb, sink) if R else f.frame_count
         reader = _RotationReader(source, start, fb)
         n = frames * ratio
