@@ -22,13 +22,10 @@ from decodecheck import assert_same, everything, mutants
 from c3dlazy import _accel
 
 
-def main(argv: list[str]) -> int:
-    count = int(argv[0]) if argv else 3000
-    seed = int(argv[1]) if len(argv) > 1 else 99
-    if not _accel.available():
-        print("c3dlazy._kernels is not built: nothing to compare")
-        return 1
-    t0, with_points = time.monotonic(), 0
+def compare(count: int, seed: int) -> int:
+    """Decode ``count`` mutants both ways and check them equal (AssertionError if not);
+    returns how many decode points. The kernels are selected again afterwards."""
+    with_points = 0
     try:
         for data, mode in mutants(count, seed):
             _accel.use_kernels(False)
@@ -38,6 +35,17 @@ def main(argv: list[str]) -> int:
             with_points += reference[0] != "error" and reference[0][0].size > 0
     finally:
         _accel.use_kernels(True)
+    return with_points
+
+
+def main(argv: list[str]) -> int:
+    count = int(argv[0]) if argv else 3000
+    seed = int(argv[1]) if len(argv) > 1 else 99
+    if not _accel.available():
+        print("c3dlazy._kernels is not built: nothing to compare")
+        return 1
+    t0 = time.monotonic()
+    with_points = compare(count, seed)
     print(f"{count} mutants (seed {seed}), {with_points} decoding points: the kernels equal "
           f"the numpy path ({time.monotonic() - t0:.0f} s)")
     return 0

@@ -18,7 +18,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from conftest import CORPUS, corpus_files, corpus_id
-from decodecheck import assert_same, everything, mutants
+from decodecheck import assert_same, everything
 
 from c3dlazy import _accel, decode
 from c3dlazy.errors import Diagnostics
@@ -81,12 +81,9 @@ def test_hostile_inputs_decode_the_same(path, mode, paths):
 
 @needs_kernels
 def test_mutants_decode_the_same(paths):
-    """200 mutation chains of the fuzz seeds, both modes."""
-    with_points = 0
-    for data, mode in mutants(200, seed=15):
-        one, other = both(paths, lambda d=data, m=mode: everything(d, m))
-        assert_same(one, other)
-        with_points += one[0] != "error" and one[0][0].size > 0
+    """200 mutation chains of the fuzz seeds, both modes (``fuzz.kernel_mutants``)."""
+    from fuzz import kernel_mutants
+    with_points = kernel_mutants.compare(200, seed=15)
     assert with_points >= 60, with_points        # most mutants still decode frames
 
 
