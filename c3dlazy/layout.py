@@ -128,13 +128,13 @@ def _first_number(p: Parameter, sink: Diagnostics) -> float | None:
                     raw=p.type, chosen="ignored", severity=Severity.ERROR,
                     error=InvalidParameterError)
         return None
-    flat = p.flat()
-    if flat.size == 0:
+    head = p.leading(1)
+    if not head:
         sink.report("PARAM_VALUE_INVALID", p.key, f"{p.key} is empty", raw=list(p.dims),
                     chosen="ignored", severity=Severity.ERROR,
                     error=InvalidParameterError)
         return None
-    return float(flat[0])
+    return float(head[0])
 
 
 def _count(index: ParameterIndex, key: str, engine: UnsignedEngine, sink: Diagnostics,
@@ -148,13 +148,13 @@ def _count(index: ParameterIndex, key: str, engine: UnsignedEngine, sink: Diagno
                     raw="char", chosen="ignored", severity=Severity.ERROR,
                     error=InvalidParameterError)
         return None, p
-    flat = p.flat()
-    if flat.size <= word:
-        sink.report("PARAM_VALUE_INVALID", p.key, f"{p.key} has {flat.size} elements",
+    head = p.leading(word + 1)
+    if len(head) <= word:       # fewer than asked for: all there are
+        sink.report("PARAM_VALUE_INVALID", p.key, f"{p.key} has {len(head)} elements",
                     raw=list(p.dims), chosen="ignored", severity=Severity.ERROR,
                     error=InvalidParameterError)
         return None, p
-    v = flat[word]
+    v = head[word]
     if p.type_code == 4:
         fv = float(v)
         if not math.isfinite(fv) or fv != int(fv) or fv < 0 or fv > 2 ** 53:
@@ -258,8 +258,9 @@ def _frame_candidates(c: _Ctx) -> tuple[dict[str, int], list[str], dict[str, Any
                         chosen="ignored")
     frames_p = idx.find("POINT:FRAMES")
     frames_real = False
-    if frames_p is not None and frames_p.type_code != -1 and frames_p.flat().size:
-        raw = float(frames_p.flat()[0])
+    frames_head = () if frames_p is None else frames_p.leading(1)
+    if frames_p is not None and frames_head:
+        raw = float(frames_head[0])
         if frames_p.type_code == 4:
             frames_real = True
             if math.isfinite(raw) and raw >= 0 and raw == int(raw):
@@ -319,21 +320,21 @@ def _trial_range(c: _Ctx) -> tuple[int, int] | None:
     for p in (ps, pe):
         if p.type_code not in (1, 2, 4):
             return None
-        flat = p.flat()
-        if flat.size < 2:
-            c.sink.report("TRIAL_RANGE_INVALID", p.key, f"{p.key} has {flat.size} words, needs 2",
+        head = p.leading(2)
+        if len(head) < 2:
+            c.sink.report("TRIAL_RANGE_INVALID", p.key, f"{p.key} has {len(head)} words, needs 2",
                           raw=list(p.dims), chosen="ignored")
             return None
         if p.type_code == 4:
-            w = [float(x) for x in flat[:2]]
+            w = [float(x) for x in head]
             if not all(math.isfinite(x) and x >= 0 and x == int(x) for x in w):
                 return None
             lo, hi = int(w[0]), int(w[1])
         else:
             bits = 8 if p.type_code == 1 else 16
-            lo = c.engine.count(f"{p.key}[0]", int(flat[0]), bits=bits,
+            lo = c.engine.count(f"{p.key}[0]", int(head[0]), bits=bits,
                                 rule="TRIAL words are defined unsigned")
-            hi = c.engine.count(f"{p.key}[1]", int(flat[1]), bits=bits,
+            hi = c.engine.count(f"{p.key}[1]", int(head[1]), bits=bits,
                                 rule="TRIAL words are defined unsigned")
         if lo < 0 or hi < 0:       # unsigned=False
             return None

@@ -14,6 +14,7 @@ or the "reserved operand" (sign 1), which has no IEEE value.
 
 from __future__ import annotations
 
+import functools
 import struct
 import threading
 from collections.abc import Iterator
@@ -247,6 +248,12 @@ def ieee_to_vax(values: np.ndarray) -> np.ndarray:
     return _rotate16(u).astype("<u4")
 
 
+@functools.lru_cache(maxsize=256)
+def _few_struct(order: str, code: str, count: int) -> struct.Struct:
+    """``struct.Struct`` of ``count`` numbers, made once per shape."""
+    return struct.Struct(f"{order}{count}{code}")
+
+
 @dataclass(frozen=True)
 class NumberFormat:
     """Byte order and real format of one processor type."""
@@ -283,6 +290,32 @@ class NumberFormat:
         if reserved:
             raise VaxReservedOperand("VAX reserved operand")
         return float(vals[0])
+
+    def few(self, type_code: int, raw: bytes) -> tuple[int | float, ...] | None:
+        """The numbers of a small stored value (at most 64 bytes) as Python ints / floats,
+        exactly what the array readers give, element for element; ``None`` when the value
+        is larger or holds a VAX reserved operand (the array readers then decode and
+        report it). Struct, no arrays: the layout reads a dozen small values per open."""
+        n = len(raw)
+        if n > _FEW_BYTES:
+            return None
+        if type_code == 4 and self.vax:
+            if n % 4:
+                return None
+            words = _few_struct("<", "H", n // 2).unpack(raw)
+            out = []
+            for i in range(0, len(words), 2):
+                bits, reserved = _vax_bits(words[i] << 16 | words[i + 1])
+                if reserved:
+                    return None
+                out.append(bits)
+            as_bits = _few_struct("<", "I", len(out)).pack(*out)
+            return _few_struct("<", "f", len(out)).unpack(as_bits)
+        size = 1 if type_code == 1 else 2 if type_code == 2 else 4
+        if n % size:
+            return None
+        code = "b" if type_code == 1 else "h" if type_code == 2 else "f"
+        return _few_struct(self.byteorder, code, n // size).unpack(raw)
 
     # -- array readers ---------------------------------------------------------
 

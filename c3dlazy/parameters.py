@@ -521,6 +521,20 @@ class Parameter:
         flat = np.asarray(self.value).reshape(-1, order="F")
         return flat.view(np.uint8 if self._ref.type == 1 else np.uint16)
 
+    def leading(self, n: int) -> tuple[int | float, ...]:
+        """The first ``n`` numbers of a numeric value in storage order as Python ints /
+        floats (fewer if it holds fewer; ``()`` for char): ``flat()[:n].tolist()``, with
+        the same reports and errors, but without arrays for the small values the layout
+        reads at every open."""
+        ref = self._ref
+        if ref.type == -1:
+            return ()
+        if not self._decoded and ref.data_size:
+            few = self._index.fmt.few(ref.type, self.raw)
+            if few is not None:     # None: large, or a reserved operand the decode reports
+                return few[:n]
+        return tuple(self.flat()[:n].tolist())
+
     def flat(self) -> np.ndarray:
         """Numeric values as a flat array in storage order (empty for char): a view of
         :attr:`value`, made once (the layout reads counts and rates several times)."""
@@ -848,6 +862,15 @@ class ParameterIndex:
         """Like :meth:`get` with aliases, but ``None`` when absent (used by the layout)."""
         # get()'s steps without its exception for a miss (the layout asks for a dozen
         # names, several absent in most files)
+        exact = self._params.get(key)
+        if exact is not None and key.count(":") == 1:
+            # ``GROUP:NAME`` as linked: with one colon only that group and name give this
+            # key, and an exact name always wins over aliases and six-character matches
+            return exact
+        return self._find_by_rules(key)
+
+    def _find_by_rules(self, key: str) -> Parameter | None:
+        """:meth:`find` without the exact-key shortcut (the rules it must agree with)."""
         gname, sep, pname = key.partition(":")
         if not sep:
             return None
