@@ -100,10 +100,17 @@ class BufferSource:
 #: up to 64 KiB around a faulting page (``fault_around_bytes``) and a whole large page-cache
 #: folio (up to 2 MiB) at once, so ``release`` reaches back this far
 RELEASE_LOOKBACK_BYTES = 4 * 1024 * 1024
+_HAVE_PREAD = hasattr(os, "pread")
 
 
 class MmapSource:
-    """A memory-mapped file (the default for paths)."""
+    """A memory-mapped file (the default for paths).
+
+    The mapping is made on the first :meth:`view`: an open reads the header and the
+    parameter section with positioned reads (no mapping, no page faults, and a short
+    read tells a shrunk file without an ``fstat``), so opening a file to look at its
+    parameters costs neither the map nor the unmap.
+    """
 
     kind = "mmap"
 
@@ -112,12 +119,11 @@ class MmapSource:
         self._fd = os.open(self.path, os.O_RDONLY | getattr(os, "O_BINARY", 0))
         try:
             self._size = os.fstat(self._fd).st_size
-            self._mm: mmap.mmap | None = (
-                mmap.mmap(self._fd, 0, access=mmap.ACCESS_READ) if self._size > 0 else None)
         except BaseException:
             os.close(self._fd)
             raise
-        self._mv = memoryview(self._mm) if self._mm is not None else memoryview(b"")
+        self._mm: mmap.mmap | None = None
+        self._mv: memoryview | None = None
         self.bytes_read = 0
 
     @property
@@ -131,16 +137,55 @@ class MmapSource:
             raise TruncatedError(f"file is no longer readable: {exc}", code="TRUNCATED",
                                  where=self.path) from None
 
+    def _mapping(self, size: int, what: str) -> memoryview:
+        """The mapping, made on first use over the ``size`` bytes the file still has (at
+        most its size at open)."""
+        if self._mv is None:
+            try:
+                self._mm = mmap.mmap(self._fd, size, access=mmap.ACCESS_READ)
+            except (OSError, ValueError) as exc:
+                raise TruncatedError(f"cannot map the file for {what}: {exc}",
+                                     code="TRUNCATED", where=self.path) from None
+            self._mv = memoryview(self._mm)
+        return self._mv
+
     def view(self, offset: int, n: int, what: str = "bytes") -> memoryview:
         if n == 0:
             return memoryview(b"")
         # Re-check the real size: touching a page past a shrunk file is SIGBUS.
-        _check_range(offset, n, self._current_size(), what)
+        size = self._current_size()
+        _check_range(offset, n, size, what)
+        mv = self._mapping(size, what)
+        # a file that shrank before the mapping was made and grew again since
+        _check_range(offset, n, mv.nbytes, what)
         self.bytes_read += n
-        return self._mv[offset:offset + n]
+        return mv[offset:offset + n]
 
     def read(self, offset: int, n: int, what: str = "bytes") -> bytes:
-        return bytes(self.view(offset, n, what))
+        if n == 0:
+            return b""
+        if self._mv is not None or not _HAVE_PREAD:
+            return bytes(self.view(offset, n, what))
+        _check_range(offset, n, self._size, what)
+        parts = []
+        got = 0
+        try:
+            while got < n:      # a regular file reads short only at its end (or past 2 GiB)
+                part = os.pread(self._fd, n - got, offset + got)
+                if not part:
+                    break
+                parts.append(part)
+                got += len(part)
+        except OSError as exc:
+            raise TruncatedError(f"file is no longer readable: {exc}", code="TRUNCATED",
+                                 where=self.path) from None
+        if got != n:
+            # the file shrank since it was opened: the error a view gives
+            _check_range(offset, n, self._current_size(), what)
+            raise TruncatedError(f"{what}: the file ended at byte {offset + got}",
+                                 code="TRUNCATED", where=what, offset=offset + got)
+        self.bytes_read += n
+        return parts[0] if len(parts) == 1 else b"".join(parts)
 
     def release(self, offset: int, n: int) -> None:
         """Tell the kernel the pages of ``[offset, offset + n)`` are no longer needed.
@@ -165,10 +210,11 @@ class MmapSource:
         if self._fd < 0:
             return
         # try/except, not contextlib.suppress (~1 us each): this runs at every close
-        try:  # noqa: SIM105
-            self._mv.release()
-        except BufferError:
-            pass
+        if self._mv is not None:
+            try:  # noqa: SIM105
+                self._mv.release()
+            except BufferError:
+                pass
         if self._mm is not None:
             # a caller may still hold a zero-copy view; the mapping is freed when it goes
             try:  # noqa: SIM105

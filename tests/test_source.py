@@ -297,6 +297,41 @@ def test_open_file_truncated_then_read_frames(tmp_path: Path) -> None:
         assert snapshot(f) == meta      # metadata was read at open and stays valid
 
 
+@requires_corpus
+def test_open_reads_parameters_without_mapping_and_maps_on_first_data_access(
+        tmp_path: Path) -> None:
+    path = tmp_path / "lazy.c3d"
+    shutil.copyfile(corpus_path("c3d.org/sample_01/Eb015pr.c3d"), path)
+    with c3dlazy.open(path, mode="strict") as f:
+        assert f._source._mm is None                    # header and parameters: pread
+        assert f["POINT:USED"] == f.point_count > 0
+        assert f._source._mm is None
+        first = f.points[:2]
+        assert f._source._mm is not None                # frames: the mapping
+        assert np.array_equal(first, f.points[:2], equal_nan=True)
+
+
+@requires_corpus
+def test_file_shrunk_before_its_first_mapping(tmp_path: Path) -> None:
+    """The mapping is made after the file shrank: TruncatedError (never SIGBUS), for the
+    frames that are gone; the metadata read at open stays."""
+    path = tmp_path / "shrinks.c3d"
+    shutil.copyfile(corpus_path("c3d.org/sample_01/Eb015pr.c3d"), path)
+    with c3dlazy.open(path, mode="strict") as f:
+        meta = snapshot(f)
+        last = f.frame_count - 1
+        first = f.layout.frame_offset(0) + f.layout.frame_bytes
+        os.truncate(path, first)                # frame 0 stays, the rest is gone
+        with pytest.raises(c3dlazy.TruncatedError):
+            f.points[last]
+        with pytest.raises(c3dlazy.TruncatedError):
+            f._source.read(first, 16)
+        assert f.points[0].shape == (f.point_count, 3)  # mapped over what is left
+        with pytest.raises(c3dlazy.TruncatedError):
+            f.points[1]
+        assert snapshot(f) == meta
+
+
 class ShortReads(RecordingFile):
     """A raw file object that returns at most 7 bytes per read (legal for raw I/O)."""
 
