@@ -1,8 +1,9 @@
-"""Which decode loops run: the compiled kernels (``c3dlazy._kernels``) or the numpy path.
+"""Which loops run: the compiled kernels (``c3dlazy._kernels``) or the numpy path.
 
 The kernels are optional (built at install where a C compiler is found) and give bit for
-bit what the numpy path gives; the numpy path is the reference and runs wherever the
-kernels are absent, disabled with ``C3DLAZY_KERNELS=numpy`` or by :func:`use_kernels`.
+bit what the numpy path gives (and the parameter walk what the Python walk gives); the
+numpy / Python path is the reference and runs wherever the kernels are absent, disabled
+with ``C3DLAZY_KERNELS=numpy`` or by :func:`use_kernels`.
 """
 
 from __future__ import annotations

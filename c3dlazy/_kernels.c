@@ -1,7 +1,8 @@
 /*
  * c3dlazy._kernels: optional fused decode loops (one pass per block instead of ~10 numpy
- * passes). The numpy code in decode.py and numbers.py is the reference: every function
- * here gives bit for bit what that path gives, and tests/test_kernels.py checks it.
+ * passes), and the walk of a regular parameter section. The numpy code in decode.py and
+ * numbers.py and the Python walk in parameters.py are the reference: every function here
+ * gives exactly what that path gives (tests/test_kernels.py, tests/test_kernel_walk.py).
  *
  * No numpy headers: arrays arrive through the buffer protocol. Inputs may be strided
  * views (a field of the mapped frame records); outputs are C-contiguous. Every length is
@@ -759,10 +760,188 @@ static PyObject *vax_3d(PyObject *self, PyObject *args)
     return PyLong_FromSsize_t(reserved);
 }
 
+/* ---------------------------------------------------------------- parameter records */
+
+/* The walk of parameters.walk_records over a section whose every record is regular: names
+ * without control bytes, known type codes, at most 7 dimensions (and the caller's limit),
+ * value and description inside the section, each offset leading exactly to the computed
+ * end of its record (or 0 on the last). It stops where that walk stops without a report
+ * (terminator, end of section, offset 0) and returns None at the first record that walk
+ * would report on or stop at with an error, so that the Python walk, the reference, then
+ * reads the section and writes every report: this loop never decides anything the Python
+ * walk would not decide the same way, it only decides it faster. */
+typedef struct {
+    PyObject *list;
+    PyTypeObject *record;              /* RecordRef: a tuple subclass of 11 fields */
+    PyObject *group, *parameter;       /* the record kinds */
+} walk_out;
+
+static int walk_append(walk_out *w, int is_group, Py_ssize_t pos, const unsigned char *name,
+                       Py_ssize_t nlen, long gid, int locked, long typ, const unsigned char *dims,
+                       Py_ssize_t nd, Py_ssize_t data_off, Py_ssize_t data_size,
+                       Py_ssize_t desc_off, Py_ssize_t desc_size)
+{
+    /* the instance as tuple.__new__(RecordRef, fields) makes it, without the fields' tuple */
+    PyObject *rec = w->record->tp_alloc(w->record, 11);
+    if (rec == NULL)
+        return -1;
+    PyObject *kind = is_group ? w->group : w->parameter;
+    Py_INCREF(kind);
+    PyTuple_SET_ITEM(rec, 0, kind);
+    PyTuple_SET_ITEM(rec, 1, PyLong_FromSsize_t(pos));
+    PyTuple_SET_ITEM(rec, 2, PyBytes_FromStringAndSize((const char *)name, nlen));
+    PyTuple_SET_ITEM(rec, 3, PyLong_FromLong(gid));
+    PyTuple_SET_ITEM(rec, 4, PyBool_FromLong(locked));
+    PyTuple_SET_ITEM(rec, 5, PyLong_FromLong(typ));
+    PyObject *dt = PyTuple_New(nd);
+    PyTuple_SET_ITEM(rec, 6, dt);
+    PyTuple_SET_ITEM(rec, 7, PyLong_FromSsize_t(data_off));
+    PyTuple_SET_ITEM(rec, 8, PyLong_FromSsize_t(data_size));
+    PyTuple_SET_ITEM(rec, 9, PyLong_FromSsize_t(desc_off));
+    PyTuple_SET_ITEM(rec, 10, PyLong_FromSsize_t(desc_size));
+    int ok = dt != NULL;
+    for (Py_ssize_t i = 0; ok && i < nd; i++) {
+        PyObject *d = PyLong_FromLong(dims[i]);
+        ok = d != NULL;
+        if (ok)
+            PyTuple_SET_ITEM(dt, i, d);
+    }
+    for (Py_ssize_t i = 1; ok && i < 11; i++)
+        ok = PyTuple_GET_ITEM(rec, i) != NULL;       /* an allocation failed: MemoryError */
+    int rc = ok ? PyList_Append(w->list, rec) : -1;
+    Py_DECREF(rec);
+    return rc;
+}
+
+static int has_control(const unsigned char *p, Py_ssize_t n)
+{
+    for (Py_ssize_t i = 0; i < n; i++)
+        if (p[i] < 0x20u || p[i] == 0x7Fu)
+            return 1;
+    return 0;
+}
+
+/* -1: error set; 0: irregular (None); 1: done, *reason and *last_end set */
+static int walk_loop(walk_out *w, const unsigned char *buf, Py_ssize_t base, Py_ssize_t hard,
+                     int big, Py_ssize_t max_records, Py_ssize_t max_dims, const char **reason,
+                     Py_ssize_t *last_end)
+{
+    Py_ssize_t pos = base + 4, count = 0;
+    *last_end = pos;
+    for (;;) {
+        if (count >= max_records)
+            return 0;                                   /* the limit's report */
+        if (pos + 2 > hard) {
+            *reason = "end of section";
+            return 1;
+        }
+        const unsigned char *r = buf + (pos - base);
+        const int n = (signed char)r[0], g = (signed char)r[1];
+        if (n == 0 || g == 0) {
+            *reason = "terminator";
+            return 1;
+        }
+        if (n == -128 || g == -128)
+            return 0;
+        const Py_ssize_t nlen = n > 0 ? n : -n;
+        const Py_ssize_t off_pos = pos + 2 + nlen, body = off_pos + 2;
+        if (body > hard || has_control(r + 2, nlen))
+            return 0;
+        const unsigned char *o = buf + (off_pos - base);
+        const int off = (int16_t)(big ? (o[0] << 8 | o[1]) : (o[1] << 8 | o[0]));
+        long typ = 0;
+        Py_ssize_t nd = 0, data_off = body, data_end = body;
+        const unsigned char *dims = NULL;
+        if (g > 0) {
+            if (body + 2 > hard)
+                return 0;
+            const unsigned char *b = buf + (body - base);
+            typ = (signed char)b[0];
+            nd = b[1];
+            if ((typ != -1 && typ != 1 && typ != 2 && typ != 4) || nd > 7 || nd > max_dims
+                || body + 2 + nd > hard)
+                return 0;
+            dims = b + 2;
+            int64_t size = typ == -1 ? 1 : typ;         /* at most 4 * 255**7 < 2**63 */
+            for (Py_ssize_t i = 0; i < nd; i++)
+                size *= dims[i];
+            data_off = body + 2 + nd;
+            if (size > (int64_t)(hard - data_off))
+                return 0;
+            data_end = data_off + (Py_ssize_t)size;
+        }
+        if (data_end + 1 > hard)
+            return 0;                                   /* no description-length byte */
+        const Py_ssize_t desc_len = buf[data_end - base];
+        const Py_ssize_t natural_end = data_end + 1 + desc_len;
+        if (natural_end > hard || (off != 0 && off_pos + off != natural_end))
+            return 0;                                   /* the offset needs reconciling */
+        if (walk_append(w, g < 0, pos, r + 2, nlen, g < 0 ? -g : g, n < 0, typ, dims, nd,
+                        data_off, data_end - data_off, data_end + 1, desc_len) < 0)
+            return -1;
+        count++;
+        *last_end = natural_end > data_end ? natural_end : data_end;
+        if (off == 0) {
+            *reason = "offset 0";
+            return 1;
+        }
+        pos = natural_end;
+    }
+}
+
+PyDoc_STRVAR(walk_records_doc,
+"walk_records(section, base, hard, big, max_records, max_dims, record, group, parameter)\n"
+"-> (records, reason, last_end) or None\n\n"
+"The records of a regular parameter section as `record` instances (RecordRef; kinds\n"
+"`group` / `parameter`), the reason the walk stopped and the end of the last record;\n"
+"None where parameters.walk_records would report anything.");
+
+static PyObject *walk_records(PyObject *self, PyObject *args)
+{
+    PyObject *section, *record, *group, *parameter;
+    Py_ssize_t base, hard, max_records, max_dims;
+    int big;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OnnpnnOUU", &section, &base, &hard, &big, &max_records,
+                          &max_dims, &record, &group, &parameter))
+        return NULL;
+    if (!PyType_Check(record) || !PyType_IsSubtype((PyTypeObject *)record, &PyTuple_Type)
+        || ((PyTypeObject *)record)->tp_basicsize != PyTuple_Type.tp_basicsize) {
+        PyErr_SetString(PyExc_TypeError, "record must be a tuple subclass without slots");
+        return NULL;
+    }
+    Py_buffer b;
+    if (PyObject_GetBuffer(section, &b, PyBUF_SIMPLE) < 0)
+        return NULL;
+    if (base < 0 || hard < base || hard - base > b.len) {
+        PyBuffer_Release(&b);
+        PyErr_SetString(PyExc_ValueError, "the section does not hold bytes [base, hard)");
+        return NULL;
+    }
+    walk_out w = {PyList_New(0), (PyTypeObject *)record, group, parameter};
+    if (w.list == NULL) {
+        PyBuffer_Release(&b);
+        return NULL;
+    }
+    const char *reason = NULL;
+    Py_ssize_t last_end = 0;
+    int rc = walk_loop(&w, (const unsigned char *)b.buf, base, hard, big, max_records,
+                       max_dims, &reason, &last_end);
+    PyBuffer_Release(&b);
+    if (rc <= 0) {
+        Py_DECREF(w.list);
+        if (rc < 0)
+            return NULL;
+        Py_RETURN_NONE;
+    }
+    return Py_BuildValue("(Nsn)", w.list, reason, last_end);
+}
+
 static PyMethodDef methods[] = {
     {"points_real", points_real, METH_VARARGS, points_real_doc},
     {"points_int", points_int, METH_VARARGS, points_int_doc},
     {"vax_3d", vax_3d, METH_VARARGS, vax_3d_doc},
+    {"walk_records", walk_records, METH_VARARGS, walk_records_doc},
     {NULL, NULL, 0, NULL},
 };
 

@@ -21,6 +21,7 @@ from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 
+from . import _accel
 from .errors import (
     C3DError,
     Diagnostics,
@@ -145,6 +146,9 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
     """
     # slices of bytes are bytes (a pushed section may arrive as a bytearray)
     buf = section if type(section) is bytes else bytes(section)
+    regular = _walk_regular(buf, base, hard, soft, fmt, sink, limits)
+    if regular is not None:
+        return regular
     _pair, _type_nd, offset_at = _PAIR, _TYPE_ND, _OFFSET[fmt.byteorder]
     max_records, max_dims = limits.max_parameter_records, limits.max_dims
 
@@ -326,12 +330,33 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
             break
         pos = next_pos  # always > pos: target > off_pos > pos
 
+    return _walked(records, base, hard, soft, last_end, reason, cut, sink)
+
+
+def _walked(records: list[RecordRef], base: int, hard: int, soft: int, last_end: int,
+            reason: str, cut: bool, sink: Diagnostics) -> WalkResult:
     if records and last_end > soft:
         sink.report("PARAM_BLOCK_COUNT_SHORT", "parameter section byte 2",
                     f"records extend to byte {last_end}, past the {max(0, soft - base) // BLOCK} "
                     f"declared blocks (ending at byte {soft})", raw=(soft - base) // BLOCK,
                     chosen=f"walked to byte {last_end}", severity=Severity.INFO, offset=base + 2)
     return WalkResult(records, base + 4, hard, soft, last_end, reason, cut)
+
+
+def _walk_regular(buf: bytes, base: int, hard: int, soft: int, fmt: NumberFormat,
+                  sink: Diagnostics, limits: Limits) -> WalkResult | None:
+    """The compiled walk of a section of regular records (``None``: not built, disabled,
+    or a record :func:`walk_records` reports on, which then reads the section itself)."""
+    kernels = _accel.kernels()
+    if kernels is None:
+        return None
+    found = kernels.walk_records(buf, base, hard, fmt.byteorder == ">",
+                                 limits.max_parameter_records, limits.max_dims,
+                                 RecordRef, "group", "parameter")
+    if found is None:
+        return None
+    records, reason, last_end = found
+    return _walked(records, base, hard, soft, last_end, reason, False, sink)
 
 
 def _decode_text(raw: bytes, where: str, sink: Diagnostics | None) -> str:

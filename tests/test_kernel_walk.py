@@ -1,0 +1,190 @@
+"""The compiled parameter walk (``_kernels.walk_records``) gives what the Python walk gives.
+
+The Python walk (:func:`c3dlazy.parameters.walk_records` with the kernels off) is the
+reference. The compiled walk reads only sections of regular records and declines the
+rest, which the Python walk then reads; either way the result must be the same records,
+stop reason and end, and the same diagnostics. Checked on the parameter sections of the
+corpus, the fuzz seeds and regressions, mutants of them, and sections broken on purpose
+in every way the compiled walk must decline. ``.ci/sanitize-kernels`` runs this file
+against the ASan/UBSan builds.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+from pathlib import Path
+
+import pytest
+from conftest import corpus_files
+
+from c3dlazy import _accel
+from c3dlazy.errors import Diagnostics
+from c3dlazy.header import BLOCK
+from c3dlazy.limits import Limits
+from c3dlazy.numbers import DEC, INTEL, MIPS
+from c3dlazy.parameters import RecordRef, walk_records
+from fuzz import mutate, seeds
+
+needs_kernels = pytest.mark.skipif(not _accel.available() and not os.environ.get("CI"),
+                                   reason="c3dlazy._kernels is not built in this install")
+pytestmark = needs_kernels
+
+REGRESSIONS = sorted((Path(__file__).resolve().parent.parent / "fuzz" / "regressions").glob("*"))
+_FORMATS = {84: INTEL, 85: DEC, 86: MIPS}
+DEFAULT = Limits()
+
+
+def _section(data: bytes) -> tuple | None:
+    """The walk's arguments for the parameter section the header points at."""
+    if len(data) < BLOCK or data[0] < 2:
+        return None
+    base = (data[0] - 1) * BLOCK
+    if base + 4 > len(data):
+        return None
+    hard = min(len(data), base + 255 * BLOCK)
+    soft = base + BLOCK * data[base + 2]
+    return data[base:hard], base, hard, soft, _FORMATS.get(data[base + 3], INTEL)
+
+
+def _walk(args: tuple, kernels: bool, limits: Limits = DEFAULT) -> list:
+    """The walk's result and diagnostics in both modes, with or without the kernels."""
+    section, base, hard, soft, fmt = args
+    before = _accel.use_kernels(kernels)
+    out = []
+    try:
+        for mode in ("strict", "lenient"):
+            sink = Diagnostics(mode, 1000)
+            try:
+                result = walk_records(section, base, hard, soft, fmt, sink, limits)
+            except Exception as exc:   # strict: the first ERROR raises
+                result = (type(exc).__name__, getattr(exc, "code", None), str(exc))
+            assert all(type(r) is RecordRef for r in getattr(result, "records", []))
+            out.append((result, [(d.code, d.severity, d.where, d.message, d.raw, d.chosen)
+                                 for d in sink]))
+    finally:
+        _accel.use_kernels(before)
+    return out
+
+
+def _same(args: tuple, limits: Limits = DEFAULT) -> None:
+    assert _walk(args, True, limits) == _walk(args, False, limits)
+
+
+def _sources() -> list[bytes]:
+    out = [p.read_bytes() for p in corpus_files()]
+    out += [data for _, data in sorted(seeds.generated().items())]
+    out += [p.read_bytes() for p in REGRESSIONS if p.is_file()]
+    return out
+
+
+SOURCES = _sources()
+
+
+def test_every_section_walks_the_same():
+    regular = 0
+    for data in SOURCES:
+        args = _section(data)
+        if args is None:
+            continue
+        _same(args)
+        section, base, hard, _, fmt = args
+        regular += _accel.kernels().walk_records(
+            section, base, hard, fmt.byteorder == ">", 10 ** 6, 255, RecordRef, "group",
+            "parameter") is not None
+    # the compiled walk must actually read the regular sections, not decline everything
+    assert regular >= len(corpus_files()) // 2
+
+
+def test_mutated_sections_walk_the_same():
+    rng = random.Random(1414)
+    for i in range(3000):
+        data = SOURCES[i % len(SOURCES)]
+        for _ in range(rng.randint(1, 3)):
+            data, _ = mutate.mutate(data, rng)
+        args = _section(data)
+        if args is not None:
+            _same(args)
+
+
+def _flip_in_records(section: bytes, rng: random.Random) -> bytes:
+    """Overwrite one byte of the first records with a value the walk treats apart."""
+    b = bytearray(section)
+    at = 4 + rng.randrange(min(len(b) - 4, 200))
+    b[at] = rng.choice([0, 1, 2, 4, 7, 8, 0x7F, 0x80, 0x81, 0xFE, 0xFF, rng.randrange(256)])
+    return bytes(b)
+
+
+def test_record_fields_broken_one_byte_at_a_time():
+    rng = random.Random(7)
+    clean = [a for a in (_section(d) for d in SOURCES) if a is not None]
+    for i in range(4000):
+        section, base, hard, soft, fmt = clean[i % len(clean)]
+        _same((_flip_in_records(section, rng), base, hard, soft, fmt))
+
+
+def _one(records: bytes, fmt: str = "intel", **kw) -> tuple:
+    args = _section(seeds.raw_c3d(records, fmt=fmt, **kw))
+    assert args is not None
+    return args
+
+
+def _declines(args: tuple, limits: Limits = DEFAULT) -> bool:
+    section, base, hard, _, fmt = args
+    return _accel.kernels().walk_records(
+        section, base, hard, fmt.byteorder == ">", limits.max_parameter_records,
+        limits.max_dims, RecordRef, "group", "parameter") is None
+
+
+GOOD = seeds.group("POINT", 1, b"points") + seeds.param("USED", 1, 2, (), seeds.i16(3))
+
+
+@pytest.mark.parametrize("fmt", ["intel", "dec", "mips"])
+def test_regular_sections_are_read_by_the_compiled_walk(fmt):
+    head = seeds.group("POINT", 1, b"points", fmt=fmt) + \
+        seeds.param("USED", 1, 2, (), seeds.i16(3, fmt), fmt=fmt)
+    for records in (head, head + seeds.param("LABELS", 1, -1, (4, 3), b"ab  cd  ef  ",
+                                             b"labels", fmt=fmt)):
+        args = _one(records, fmt=fmt)
+        assert not _declines(args)
+        _same(args)
+
+
+IRREGULAR = {
+    "eight dimensions": seeds.param("BIG", 1, 1, (1,) * 8, b"\x01"),
+    "type code 3": seeds.param("ODD", 1, 3, (), b"\x00\x00\x00"),
+    "control byte in a name": seeds.param("A\x01B", 1, 2, (), seeds.i16(1)),
+    "offset past the record": seeds.param("SKIP", 1, 2, (), seeds.i16(1), offset=40),
+    "offset short of the record": seeds.param("SHORT", 1, 2, (), seeds.i16(1), offset=5),
+    "name length -128": b"\x80\x01" + b"X" * 128 + b"\x00\x00",
+}
+
+
+@pytest.mark.parametrize("what", sorted(IRREGULAR))
+def test_irregular_records_are_left_to_the_python_walk(what):
+    args = _one(GOOD + IRREGULAR[what] + seeds.param("AFTER", 1, 2, (), seeds.i16(2)))
+    assert _declines(args), what
+    _same(args)
+
+
+def test_limits_are_left_to_the_python_walk():
+    args = _one(GOOD + seeds.param("MORE", 1, 2, (1,), seeds.i16(2)))   # 3 records, 1 dim
+    assert not _declines(args, Limits(max_parameter_records=4, max_dims=1))
+    for limits in (Limits(max_parameter_records=2), Limits(max_dims=0)):
+        assert _declines(args, limits)
+        _same(args, limits)
+
+
+def test_records_past_the_declared_blocks_report_the_same():
+    # one declared block, records running into the second: reported (INFO) by both walks
+    big = seeds.param("LONG", 1, -1, (200, 3), b"x" * 600)
+    args = _one(GOOD + big, block_count=1)
+    assert not _declines(args)
+    _same(args)
+
+
+def test_sections_cut_anywhere():
+    section, base, _, soft, fmt = _one(GOOD + seeds.param("LABELS", 1, -1, (4, 2),
+                                                          b"ab  cd  "))
+    for cut in range(4, 80):
+        _same((section[:cut], base, base + cut, soft, fmt))
