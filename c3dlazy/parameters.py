@@ -126,6 +126,8 @@ def _all_names_ok(records: list[RecordRef]) -> bool:
 
 
 _OFFSET = {"<": struct.Struct("<h").unpack_from, ">": struct.Struct(">h").unpack_from}
+#: a key every look-up rule reads as itself (upper case, no blanks, one colon)
+_CANONICAL_KEY = re.compile(r"[A-Z0-9_]+:[A-Z0-9_]+").fullmatch
 
 
 def _printable(name: bytes | memoryview) -> bool:
@@ -892,6 +894,8 @@ class ParameterIndex:
             # ``GROUP:NAME`` as linked: with one colon only that group and name give this
             # key, and an exact name always wins over aliases and six-character matches
             return exact
+        if self.sink.strict and _CANONICAL_KEY(key):
+            return None     # strict mode takes exact names only, and this one is absent
         return self._find_by_rules(key)
 
     def _find_by_rules(self, key: str) -> Parameter | None:

@@ -108,10 +108,15 @@ def test_leading_and_find_agree_with_the_rules(name, data, mode):
     with f:
         idx = f._index
         for key in list(idx._params):
-            for asked in (key, key.lower(), key + " ", key.replace(":", ": ")):
+            group, _, name = key.partition(":")
+            # exact, case and blanks, and the lenient fallbacks: six characters, prefixes
+            for asked in (key, key.lower(), key + " ", key.replace(":", ": "),
+                          key.replace(":", " :"), f"{group}:{name[:6]}", f"{group}:{name}X",
+                          f"{group[:6]}:{name}", f"{group}X:{name}"):
                 assert idx.find(asked) is idx._find_by_rules(asked), asked
         for key in ("POINT:USED", "POINT:LONG_FRAMES", "TRIAL:ACTUAL_START_FIELD",
-                    "ANALOG:OFFSETS", "FORCE_PLATFORM:USED", "POINT:NOPE", "A:B:C", "X"):
+                    "ANALOG:OFFSETS", "ANALOG:OFFSET", "FORCE_PLATFORM:USED",
+                    "FORCE_PLATEFORM:USED", "POINT:NOPE", "A:B:C", "X"):
             assert idx.find(key) is idx._find_by_rules(key), key
         for key, p in idx._params.items():
             # a fresh Parameter for each reading: the first decode is what an open does
