@@ -44,7 +44,7 @@ Peek = Callable[[int, int], bytes]
 _MAX_FRAME_BYTES = 2 ** 31 - 1
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)     # slots: made at every open, read in every decode
 class FrameLayout:
     """Where the frames are and how they are stored (all sizes in bytes, Python ints)."""
 
@@ -209,7 +209,7 @@ def _rate(index: ParameterIndex, key: str, sink: Diagnostics, needed: bool) -> f
 
 # -- resolution ----------------------------------------------------------------
 
-@dataclass
+@dataclass(slots=True)
 class _Ctx:
     header: Header
     index: ParameterIndex
