@@ -1,6 +1,6 @@
 /*
  * c3dlazy._kernels: optional fused decode loops (one pass per block instead of ~10 numpy
- * passes). The numpy code in decode.py and numbers.py is the reference: every function
+ * passes). The numpy code in pointblock.py and numbers.py is the reference: every function
  * here gives bit for bit what that path gives, and tests/test_kernels.py checks it.
  *
  * No numpy headers: arrays arrive through the buffer protocol. Inputs may be strided
