@@ -1,6 +1,6 @@
 /*
  * c3dlazy._kernels: optional fused decode loops (one pass per block instead of ~10 numpy
- * passes), and the walk of a regular parameter section. The numpy code in decode.py and
+ * passes), and the walk of a regular parameter section. The numpy code in pointblock.py and
  * numbers.py and the Python walk in parameters.py are the reference: every function here
  * gives exactly what that path gives (tests/test_kernels.py, tests/test_kernel_walk.py).
  *
