@@ -725,8 +725,8 @@ class ParameterIndex:
 
     def _link(self) -> None:
         records = self.walk.records
-        groups = [r for r in records if r.kind == "group"]
-        params = [r for r in records if r.kind == "parameter"]
+        groups = [r for r in records if r[0] == "group"]            # r.kind
+        params = [r for r in records if r[0] == "parameter"]
         by_id = self._link_groups(groups)
         self._link_params(params, by_id, {gid: g.key for gid, g in by_id.items()})
         # 3.10: A-Z 0-9 _, not starting with a digit or _ (lower case is tolerated). Others are
@@ -783,7 +783,7 @@ class ParameterIndex:
             if grp is None:
                 grp = by_id[gid] = self._orphan_group(ref)
                 gkeys[gid] = grp.key
-            pkey = ref.key
+            pkey = ref.name_raw.decode("latin-1").rstrip(" ").upper()     # ref.key, inlined
             full = f"{gkeys[gid]}:{pkey}"
             p = Parameter(grp.name, ref, self, full)
             members = grp.parameters
