@@ -26,7 +26,14 @@ class FrameReader:
     def __init__(self, source, layout: FrameLayout) -> None:
         self.source = source
         self.layout = layout
-        self.dtype = layout.record_dtype()
+        self._dtype: np.dtype | None = None
+
+    @property
+    def dtype(self) -> np.dtype:
+        """The record dtype, made on first use (an open that reads no frame needs none)."""
+        if self._dtype is None:
+            self._dtype = self.layout.record_dtype()
+        return self._dtype
 
     def records(self, lo: int, hi: int) -> np.ndarray:
         n = hi - lo

@@ -291,18 +291,21 @@ class NumberFormat:
             raise VaxReservedOperand("VAX reserved operand")
         return float(vals[0])
 
-    def few(self, type_code: int, raw: bytes) -> tuple[int | float, ...] | None:
-        """The numbers of a small stored value (at most 64 bytes) as Python ints / floats,
-        exactly what the array readers give, element for element; ``None`` when the value
-        is larger or holds a VAX reserved operand (the array readers then decode and
-        report it). Struct, no arrays: the layout reads a dozen small values per open."""
-        n = len(raw)
+    def few(self, type_code: int, buf: bytes | bytearray | memoryview, pos: int = 0,
+            n: int | None = None) -> tuple[int | float, ...] | None:
+        """The numbers of a small stored value (``n`` bytes at ``pos``, at most 64; all of
+        ``buf`` by default) as Python ints / floats, exactly what the array readers give,
+        element for element; ``None`` when the value is larger or holds a VAX reserved
+        operand (the array readers then decode and report it). Struct, no arrays: the
+        layout reads a dozen small values per open."""
+        if n is None:
+            n = len(buf) - pos
         if n > _FEW_BYTES:
             return None
         if type_code == 4 and self.vax:
             if n % 4:
                 return None
-            words = _few_struct("<", "H", n // 2).unpack(raw)
+            words = _few_struct("<", "H", n // 2).unpack_from(buf, pos)
             out = []
             for i in range(0, len(words), 2):
                 bits, reserved = _vax_bits(words[i] << 16 | words[i + 1])
@@ -315,7 +318,7 @@ class NumberFormat:
         if n % size:
             return None
         code = "b" if type_code == 1 else "h" if type_code == 2 else "f"
-        return _few_struct(self.byteorder, code, n // size).unpack(raw)
+        return _few_struct(self.byteorder, code, n // size).unpack_from(buf, pos)
 
     # -- array readers ---------------------------------------------------------
 

@@ -557,7 +557,7 @@ class Parameter:
         if ref.type == -1:
             return ()
         if not self._decoded and ref.data_size:
-            few = self._index.fmt.few(ref.type, self.raw)
+            few = self._index.few(ref)
             if few is not None:     # None: large, or a reserved operand the decode reports
                 return few[:n]
         return tuple(self.flat()[:n].tolist())
@@ -714,6 +714,10 @@ class ParameterIndex:
     def records(self) -> list[RecordRef]:
         """Every record the walk kept, in file order (duplicates and orphans included)."""
         return list(self.walk.records)
+
+    def few(self, ref: RecordRef) -> tuple[int | float, ...] | None:
+        """:meth:`NumberFormat.few` of a record's value, read in place (no copy)."""
+        return self.fmt.few(ref.type, self._section, ref.data_offset - self._base, ref.data_size)
 
     def value_bytes(self, ref: RecordRef) -> bytes:
         """The stored value bytes of a parameter record (empty for a group)."""
