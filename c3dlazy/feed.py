@@ -112,7 +112,9 @@ class FrameFeed(InputEnd):
         if hi < n:
             self._tally(mv[hi:], self._at + hi)
         self._at += n
-        return mv[lo:hi]
+        # a count from the size settles its padding in the final block of the input, which
+        # ends after the last whole frame: those (fewer than a frame's) bytes are kept too
+        return mv[lo:] if self._settle_padding else mv[lo:hi]
 
     def _have(self) -> int:
         return len(self._pend) - self._ppos + len(self._mv)
@@ -164,7 +166,8 @@ class FrameFeed(InputEnd):
                                          self._at + n >= self._rot[0]):
             return False
         end = None if self._F is None else self._d + self._F * self._fb
-        if self._at + n <= self._d or (end is not None and self._at >= -(-end // BLOCK) * BLOCK):
+        if self._at + n <= self._d or (end is not None and not self._settle_padding
+                                       and self._at >= -(-end // BLOCK) * BLOCK):
             # before the data start, or after the last frame and its block padding: counted
             if end is not None and self._at >= end:
                 self._tally(memoryview(data), self._at)
