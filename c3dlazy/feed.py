@@ -27,7 +27,7 @@ from .calibration import SAMPLE_BYTES
 from .errors import Severity, TruncatedError
 from .feed_end import InputEnd
 from .header import BLOCK
-from .layout import padding_frames
+from .layout import held_text, padding_frames, report_size_count
 
 __all__ = ["FrameFeed", "chunk_frames"]
 
@@ -72,6 +72,10 @@ class FrameFeed(InputEnd):
         # after the last frame are reported here, as the layout would for a file
         # (the layout's flags are taken over here: the interpretation then reads as a file's)
         self._settle_padding = bool(file._interp.pop("padding_deferred", False))
+        # the rule the layout took the count from, and the report of that count it left
+        # to the end of the input (the count the input settles is the one it states)
+        self._count_rule: str = file._interp.pop("count_rule", "the end of the stream")
+        self._count_code: str | None = file._interp.pop("count_deferred", None)
         self._trailing_where = ("end of file" if file._interp.pop("trailing_deferred", False)
                                 else "end of stream")
         # a rotation section that starts among the frames the input may hold: a count
@@ -80,7 +84,7 @@ class FrameFeed(InputEnd):
         self._stated_rot = self._F is not None and lay.file_size is None
         self._rot = self._pending_rotation(file)
         self._rot_frames: int | None = None     # frames before it, once its start is here
-        self._bounded = False                   # the frames end at the section
+        self._bounded: int | None = None        # the section's start, when it ends the frames
         n = min(self._F or 0, 256, max(1, SAMPLE_BYTES // max(1, self._fb)))
         self._sample = n if lay.analog_per_frame and self._fb else 0
         # no frame to decode (a count of 0): no calibration, as iter_chunks over a file
@@ -247,7 +251,7 @@ class FrameFeed(InputEnd):
             pad = padding_frames(self._pend, self._d + self._lo * self._fb, total, self._fb,
                                   self._d) if have else 0
             if pad:
-                self._report_padding(pad, total, "final 512-byte block of the stream")
+                self._report_padding(pad, total)
                 whole -= pad
                 total -= pad
                 if self._settle_padding and expected is not None:
@@ -257,6 +261,8 @@ class FrameFeed(InputEnd):
                               f"the stream ended after {total} of {self._declared} declared "
                               "frames", raw=self._declared, chosen=total, severity=Severity.ERROR,
                               error=TruncatedError, offset=self._d + total * self._fb)
+        if self._count_code is not None:
+            report_size_count(self._sink, self._count_code, total, held_text(self._bounded))
         if total:
             self._calibrate(min(self._sample, total))
         out = []
@@ -280,7 +286,7 @@ class FrameFeed(InputEnd):
         elif total != self._file.layout.frame_count:   # (lenient) the frames present
             self._file._count_from_stream(
                 total, "end of stream (truncated)" if total != expected
-                else "file size (before the rotation section)" if self._bounded
+                else "file size (before the rotation section)" if self._bounded is not None
                 else "file size (block padding)")
         self._pend = bytearray()
         return out

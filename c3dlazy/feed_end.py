@@ -11,9 +11,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from .errors import Severity
 from .layout import (
     padding_frames,
+    report_padding,
     report_tail,
     rotation_after_frames,
     rotation_geometry,
@@ -44,14 +44,12 @@ class InputEnd:
     _rot: tuple[int, int] | None        # a rotation section still to settle
     _rot_frames: int | None
     _stated_rot: bool
-    _bounded: bool                      # the frames end at the rotation section
+    _bounded: int | None                # the start of the rotation section ending the frames
+    _count_rule: str                    # the rule the count came from (for the padding)
 
-    def _report_padding(self, pad: int, total: int, block: str) -> None:
-        self._sink.report("BLOCK_PADDING", "end of data section",
-                          f"{pad} trailing all-zero frame(s) of {self._fb} bytes lie wholly "
-                          f"inside the {block}: block padding, not frames (C3D-FORMAT.md "
-                          f"6.3); {total - pad} frames", raw=total, chosen=total - pad,
-                          severity=Severity.INFO, offset=self._d + (total - pad) * self._fb)
+    def _report_padding(self, pad: int, total: int, before_rotation: bool = False) -> None:
+        report_padding(self._sink, pad, total, self._fb, self._d, self._count_rule,
+                       before_rotation)
         self._file._interp["padding_frames"] = pad
 
     # -- a rotation section after the frames (C3D-FORMAT.md 5.6, 5.9) ---------------------
@@ -116,10 +114,10 @@ class InputEnd:
         them are its padding, the section and what follows (reported at the end)."""
         n = (rot[0] - self._d) // self._fb
         if n > F:
-            self._report_padding(n - F, n, "512-byte block before the rotation section")
+            self._report_padding(n - F, n, before_rotation=True)
         last_end = self._d + F * self._fb
         keep = last_end - self._d - self._lo * self._fb
-        self._F, self._rot, self._bounded, self._settle_padding = F, None, True, False
+        self._F, self._rot, self._bounded, self._settle_padding = F, None, rot[0], False
         if not self._stated_rot:
             self._declared = F       # a count from the size: these are all its frames
         self._pads = tuple((lo, hi) for lo, hi, _ in tail_plan(last_end, rot).pads)

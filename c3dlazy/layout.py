@@ -29,7 +29,8 @@ from .numbers import FORMATS, NumberFormat
 from .parameters import Parameter, ParameterIndex
 from .unsigned import UnsignedEngine
 
-__all__ = ["ROTATION_BYTES", "FrameLayout", "Peek", "TailPlan", "padding_frames", "report_tail",
+__all__ = ["ROTATION_BYTES", "FrameLayout", "Peek", "TailPlan", "held_text", "padding_frames",
+           "report_padding", "report_size_count", "report_tail",
            "resolve_layout", "rotation_after_frames", "rotation_geometry", "rotation_ratio",
            "section_after", "section_geometry",
            "tail_plan"]
@@ -554,9 +555,7 @@ def _count_from_size(c: _Ctx, cands: dict[str, int], order: list[str], finfo: di
     sink, held = c.sink, _held(c, rot)
     if finfo.get("frames_saturated") and not any(k in cands for k in ("long", "trial", "frames")):
         F = _without_padding(c, cap, start, fb, "the file size, POINT:FRAMES saturated", rot)
-        sink.report("FRAMES_SATURATED", "POINT:FRAMES",
-                    f"POINT:FRAMES = -1 (saturated) with header last frame 65535; the file "
-                    f"holds {F} frames{held}", raw=-1, chosen=F, severity=Severity.INFO)
+        _count_report(c, "FRAMES_SATURATED", F, rot)
         return F, "file size (POINT:FRAMES saturated)"
     if order:
         sink.report("TRUNCATED", "data section",
@@ -567,10 +566,33 @@ def _count_from_size(c: _Ctx, cands: dict[str, int], order: list[str], finfo: di
             "file size (truncated)"
     F = _without_padding(c, cap, start, fb, "the file size, no count stated", rot)
     if cap:
-        sink.report("FRAMES_FROM_SIZE", "frame count",
-                    f"no frame count stated; {F} frames fit the file{held}", raw=None,
-                    chosen=F, severity=Severity.INFO)
+        _count_report(c, "FRAMES_FROM_SIZE", F, rot)
     return F, "file size"
+
+
+def _count_report(c: _Ctx, code: str, frames: int, rotation: int | None) -> None:
+    """The report of a count taken from the size; left to the frame feed while the end
+    of the input may still change the count (its padding, a rotation section that ends
+    the frames), so that it states the count the input settles, as a file's does."""
+    if c.interp.get("padding_deferred") or c.interp.get("rotation_deferred"):
+        c.interp["count_deferred"] = code
+        return
+    report_size_count(c.sink, code, frames, held_text(rotation))
+
+
+def report_size_count(sink: Diagnostics, code: str, frames: int, held: str) -> None:
+    """``FRAMES_SATURATED`` or ``FRAMES_FROM_SIZE`` (INFO) for ``frames`` taken from the
+    size; ``held``: what ends them (:func:`held_text`). Shared by the file and the pushed
+    input (:class:`c3dlazy.feed.FrameFeed`), so the two report alike."""
+    if code == "FRAMES_SATURATED":
+        sink.report("FRAMES_SATURATED", "POINT:FRAMES",
+                    f"POINT:FRAMES = -1 (saturated) with header last frame 65535; the file "
+                    f"holds {frames} frames{held}", raw=-1, chosen=frames,
+                    severity=Severity.INFO)
+        return
+    sink.report("FRAMES_FROM_SIZE", "frame count",
+                f"no frame count stated; {frames} frames fit the file{held}", raw=None,
+                chosen=frames, severity=Severity.INFO)
 
 
 def padding_frames(tail: bytes | bytearray | memoryview, tail_start: int, frames: int,
@@ -618,6 +640,8 @@ def _without_padding(c: _Ctx, frames: int, start: int, fb: int, rule: str,
     the frames end at the end of the file, or where the rotation section that follows
     them starts (``rotation``, from :func:`_rotation_bound`)."""
     size = c.size
+    if c.tail_deferred:
+        c.interp["count_rule"] = rule           # for the padding the frame feed reports
     if c.tail_deferred and frames and fb and size is not None and size % BLOCK == 0:
         c.interp["padding_deferred"] = True     # settled when the final block arrives,
         c.interp["trailing_deferred"] = True    # and the bytes after the last frame with it
@@ -625,15 +649,22 @@ def _without_padding(c: _Ctx, frames: int, start: int, fb: int, rule: str,
     end = size if rotation is None else rotation
     k = _padding_at(c, frames, start, fb, end)
     if k:
-        before = "" if rotation is None else " before the rotation section"
-        c.sink.report("BLOCK_PADDING", "end of data section",
-                      f"{k} trailing all-zero frame(s) of {fb} bytes lie wholly inside the "
-                      f"final 512-byte block{before}: block padding, not frames (C3D-FORMAT.md "
-                      f"6.3, count from {rule}); {frames - k} frames", raw=frames,
-                      chosen=frames - k, severity=Severity.INFO,
-                      offset=start + (frames - k) * fb)
+        report_padding(c.sink, k, frames, fb, start, rule, rotation is not None)
         c.interp["padding_frames"] = k
     return frames - k
+
+
+def report_padding(sink: Diagnostics, pad: int, frames: int, fb: int, start: int, rule: str,
+                   before_rotation: bool = False) -> None:
+    """``BLOCK_PADDING`` (INFO): the last ``pad`` of ``frames`` frames of ``fb`` bytes from
+    ``start`` are block padding, the count coming from ``rule``. Shared by the file and
+    the fed input (:class:`c3dlazy.feed.FrameFeed`), so the two report alike."""
+    before = " before the rotation section" if before_rotation else ""
+    sink.report("BLOCK_PADDING", "end of data section",
+                f"{pad} trailing all-zero frame(s) of {fb} bytes lie wholly inside the final "
+                f"512-byte block{before}: block padding, not frames (C3D-FORMAT.md 6.3, count "
+                f"from {rule}); {frames - pad} frames", raw=frames, chosen=frames - pad,
+                severity=Severity.INFO, offset=start + (frames - pad) * fb)
 
 
 def _padding_at(c: _Ctx, frames: int, start: int, fb: int, end: int | None) -> int:
@@ -648,11 +679,15 @@ def _padding_at(c: _Ctx, frames: int, start: int, fb: int, end: int | None) -> i
 
 def _held(c: _Ctx, rotation: int | None) -> str:
     """What ends the frames of a count taken from the size, for its report."""
-    if rotation is not None:
-        return f" (before the rotation section at byte {rotation})"
-    if c.interp.get("rotation_deferred"):
+    if rotation is None and c.interp.get("rotation_deferred"):
         return " (or fewer: a rotation section may end them; the end of the input settles it)"
-    return ""
+    return held_text(rotation)
+
+
+def held_text(rotation: int | None) -> str:
+    """What ends the frames of a count taken from the size: the rotation section that
+    starts at byte ``rotation``, else the end of the input."""
+    return "" if rotation is None else f" (before the rotation section at byte {rotation})"
 
 
 def _rotation_bound(c: _Ctx, cap: int, start: int, fb: int, point_rate: float) -> int | None:
@@ -868,7 +903,8 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
     up to one block of data bytes; without it those rules are skipped, unless
     ``tail_deferred`` (a pushed input whose size is known before its final block has
     arrived) leaves them to the end of the input (``interp["padding_deferred"]``,
-    ``interp["trailing_deferred"]``).
+    ``interp["trailing_deferred"]``), with the report of a count taken from the size
+    (``interp["count_deferred"]``, its rule ``interp["count_rule"]``).
     """
     c = _Ctx(header, index, size, sink, engine, limits, peek=peek, tail_deferred=tail_deferred)
     interp = c.interp

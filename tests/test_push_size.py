@@ -78,20 +78,24 @@ def test_without_the_size_the_files_settled_by_it_read_as_streams() -> None:
 @pytest.mark.parametrize("n, fb", [(65535, 32), (65536, 8), (70000, 600)])
 def test_padding_of_a_count_from_the_size_is_settled_at_the_end(n: int, fb: int) -> None:
     """ezc3d's saturated encoding (POINT:FRAMES = -1, header 1..65535): the count comes from
-    the size, and the zero frames of the final block are padding, not frames."""
+    the size, and the zero frames of the final block are padding, not frames; the
+    diagnostics are the file's, messages included."""
     raw = _file(n, fb)
     with c3dlazy.open(raw, mode="lenient") as f:
         assert f.frame_count == n
         assert sum(len(c) for c in f.iter_chunks(frames=4096)) == n
-        file_codes = sorted(d.code for d in f.diagnostics)
+        file_diags = sorted((d.code, d.severity, d.message, repr(d.raw), repr(d.chosen))
+                            for d in f.diagnostics)
     r = c3dlazy.PushReader(mode="lenient", size=len(raw), chunk_frames=4096)
     chunks = []
     for i in range(0, len(raw), 50_000):
         chunks += r.feed(raw[i:i + 50_000])
     chunks += r.close()
     assert sum(len(c) for c in chunks) == n == r.frame_count
-    codes = sorted(d.code for d in r.diagnostics)
-    assert codes == file_codes
+    # the count's report states the count the end settles, as the file's does
+    assert sorted((d.code, d.severity, d.message, repr(d.raw), repr(d.chosen))
+                  for d in r.diagnostics) == file_diags
+    codes = [d.code for d in r.diagnostics]
     assert ("BLOCK_PADDING" in codes) == (fb <= 512)   # a 600-byte frame cannot be padding
     assert "TRUNCATED" not in codes
 
@@ -160,9 +164,10 @@ def _without_messages(rec: dict) -> dict:
 @pytest.mark.parametrize("mode", ["lenient", "strict"])
 def test_rotation_section_ends_a_count_from_the_size(tmp_path, how: str, mode: str) -> None:
     """With its size, a pushed input whose count comes from the size ends its frames at
-    the rotation section as the file does: the same count, frames and diagnostics. (The
-    messages of the count's reports differ: they are written before the final bytes
-    arrive, as for the block padding of such a count.)"""
+    the rotation section as the file does: the same count, frames and diagnostics, their
+    messages included (the count's report waits for the end of the input). Not the
+    messages of a truncated count: its TRUNCATED report (an error strict mode raises at
+    once) and FRAMES_EXCEEDS_FILE are written before the section's bytes arrive."""
     from test_rotations import LONG_F, _long_capture, count_from_size_case
     data, _ = count_from_size_case(tmp_path, how)
     path = tmp_path / f"{how}.c3d"
@@ -170,6 +175,8 @@ def test_rotation_section_ends_a_count_from_the_size(tmp_path, how: str, mode: s
     want = verdict.validate(str(path), mode=mode)
     got = pushed_record(data, mode, size=len(data), seed=len(data))
     assert _without_messages(got) == _without_messages(want)
+    if how != "truncated":
+        assert comparable(got) == comparable(want)
     if mode == "strict" and how == "truncated":
         assert want["error"]["code"] == "TRUNCATED"
         return
