@@ -813,6 +813,24 @@ static int walk_append(walk_out *w, int is_group, Py_ssize_t pos, const unsigned
     return rc;
 }
 
+/* C3D-FORMAT.md 3.10 as parameters._NAME_OK / _NAMES_OK read it: a letter, then letters,
+ * digits and _, then blanks only */
+static int name_ok(const unsigned char *p, Py_ssize_t n)
+{
+    Py_ssize_t end = n;
+    while (end > 0 && p[end - 1] == ' ')
+        end--;
+    if (end == 0)
+        return 0;
+    for (Py_ssize_t i = 0; i < end; i++) {
+        const unsigned char c = p[i];
+        const int letter = (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z');
+        if (!(letter || (i > 0 && ((c >= '0' && c <= '9') || c == '_'))))
+            return 0;
+    }
+    return 1;
+}
+
 static int has_control(const unsigned char *p, Py_ssize_t n)
 {
     for (Py_ssize_t i = 0; i < n; i++)
@@ -824,10 +842,11 @@ static int has_control(const unsigned char *p, Py_ssize_t n)
 /* -1: error set; 0: irregular (None); 1: done, *reason and *last_end set */
 static int walk_loop(walk_out *w, const unsigned char *buf, Py_ssize_t base, Py_ssize_t hard,
                      int big, Py_ssize_t max_records, Py_ssize_t max_dims, const char **reason,
-                     Py_ssize_t *last_end)
+                     Py_ssize_t *last_end, int *names_ok)
 {
     Py_ssize_t pos = base + 4, count = 0;
     *last_end = pos;
+    *names_ok = 1;
     for (;;) {
         if (count >= max_records)
             return 0;                                   /* the limit's report */
@@ -880,6 +899,7 @@ static int walk_loop(walk_out *w, const unsigned char *buf, Py_ssize_t base, Py_
                         data_off, data_end - data_off, data_end + 1, desc_len) < 0)
             return -1;
         count++;
+        *names_ok = *names_ok && name_ok(r + 2, nlen);
         *last_end = natural_end > data_end ? natural_end : data_end;
         if (off == 0) {
             *reason = "offset 0";
@@ -891,10 +911,10 @@ static int walk_loop(walk_out *w, const unsigned char *buf, Py_ssize_t base, Py_
 
 PyDoc_STRVAR(walk_records_doc,
 "walk_records(section, base, hard, big, max_records, max_dims, record, group, parameter)\n"
-"-> (records, reason, last_end) or None\n\n"
+"-> (records, reason, last_end, names_ok) or None\n\n"
 "The records of a regular parameter section as `record` instances (RecordRef; kinds\n"
-"`group` / `parameter`), the reason the walk stopped and the end of the last record;\n"
-"None where parameters.walk_records would report anything.");
+"`group` / `parameter`), the reason the walk stopped, the end of the last record and\n"
+"whether every name follows 3.10; None where parameters.walk_records would report anything.");
 
 static PyObject *walk_records(PyObject *self, PyObject *args)
 {
@@ -925,8 +945,9 @@ static PyObject *walk_records(PyObject *self, PyObject *args)
     }
     const char *reason = NULL;
     Py_ssize_t last_end = 0;
+    int names_ok = 0;
     int rc = walk_loop(&w, (const unsigned char *)b.buf, base, hard, big, max_records,
-                       max_dims, &reason, &last_end);
+                       max_dims, &reason, &last_end, &names_ok);
     PyBuffer_Release(&b);
     if (rc <= 0) {
         Py_DECREF(w.list);
@@ -934,7 +955,7 @@ static PyObject *walk_records(PyObject *self, PyObject *args)
             return NULL;
         Py_RETURN_NONE;
     }
-    return Py_BuildValue("(Nsn)", w.list, reason, last_end);
+    return Py_BuildValue("(NsnN)", w.list, reason, last_end, PyBool_FromLong(names_ok));
 }
 
 static PyMethodDef methods[] = {

@@ -98,6 +98,8 @@ class WalkResult:
     end: int                 # end of the last kept record
     reason: str              # why the walk stopped
     cut_at_data_start: bool  # the limit came from the header data start and cut a record
+    #: every name follows 3.10 (known from the compiled walk; ``None``: not checked yet)
+    names_ok: bool | None = None
 
 
 def _int8(b: int) -> int:
@@ -336,13 +338,14 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
 
 
 def _walked(records: list[RecordRef], base: int, hard: int, soft: int, last_end: int,
-            reason: str, cut: bool, sink: Diagnostics) -> WalkResult:
+            reason: str, cut: bool, sink: Diagnostics, names_ok: bool | None = None
+            ) -> WalkResult:
     if records and last_end > soft:
         sink.report("PARAM_BLOCK_COUNT_SHORT", "parameter section byte 2",
                     f"records extend to byte {last_end}, past the {max(0, soft - base) // BLOCK} "
                     f"declared blocks (ending at byte {soft})", raw=(soft - base) // BLOCK,
                     chosen=f"walked to byte {last_end}", severity=Severity.INFO, offset=base + 2)
-    return WalkResult(records, base + 4, hard, soft, last_end, reason, cut)
+    return WalkResult(records, base + 4, hard, soft, last_end, reason, cut, names_ok)
 
 
 def _walk_regular(buf: bytes, base: int, hard: int, soft: int, fmt: NumberFormat,
@@ -357,8 +360,8 @@ def _walk_regular(buf: bytes, base: int, hard: int, soft: int, fmt: NumberFormat
                                  RecordRef, "group", "parameter")
     if found is None:
         return None
-    records, reason, last_end = found
-    return _walked(records, base, hard, soft, last_end, reason, False, sink)
+    records, reason, last_end, names_ok = found
+    return _walked(records, base, hard, soft, last_end, reason, False, sink, names_ok)
 
 
 def _decode_text(raw: bytes, where: str, sink: Diagnostics | None) -> str:
@@ -735,7 +738,8 @@ class ParameterIndex:
         self._link_params(params, by_id, {gid: g.key for gid, g in by_id.items()})
         # 3.10: A-Z 0-9 _, not starting with a digit or _ (lower case is tolerated). Others are
         # accepted: strict with a warning, lenient with INFO (9.2 #8, 9.3).
-        odd = [] if _all_names_ok(records) else \
+        names_ok = self.walk.names_ok
+        odd = [] if names_ok or (names_ok is None and _all_names_ok(records)) else \
             [r.name for r in records if _NAME_OK(r.name_raw.rstrip(b" ")) is None]
         if odd:
             self.sink.report("NAME_CHARSET", "parameter section",

@@ -11,6 +11,7 @@ against the ASan/UBSan builds.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import random
 from pathlib import Path
@@ -23,7 +24,7 @@ from c3dlazy.errors import Diagnostics
 from c3dlazy.header import BLOCK
 from c3dlazy.limits import Limits
 from c3dlazy.numbers import DEC, INTEL, MIPS
-from c3dlazy.parameters import RecordRef, walk_records
+from c3dlazy.parameters import _NAME_OK, ParameterIndex, RecordRef, WalkResult, walk_records
 from fuzz import mutate, seeds
 
 needs_kernels = pytest.mark.skipif(not _accel.available() and not os.environ.get("CI"),
@@ -60,6 +61,12 @@ def _walk(args: tuple, kernels: bool, limits: Limits = DEFAULT) -> list:
             except Exception as exc:   # strict: the first ERROR raises
                 result = (type(exc).__name__, getattr(exc, "code", None), str(exc))
             assert all(type(r) is RecordRef for r in getattr(result, "records", []))
+            if isinstance(result, WalkResult):
+                # the compiled walk also checks the names (3.10); the Python walk leaves it
+                # to the link: the same verdict, or none
+                every = all(_NAME_OK(r.name_raw.rstrip(b" ")) for r in result.records)
+                assert result.names_ok in (None, every)
+                result = dataclasses.replace(result, names_ok=None)
             out.append((result, [(d.code, d.severity, d.where, d.message, d.raw, d.chosen)
                                  for d in sink]))
     finally:
@@ -188,3 +195,30 @@ def test_sections_cut_anywhere():
                                                           b"ab  cd  "))
     for cut in range(4, 80):
         _same((section[:cut], base, base + cut, soft, fmt))
+
+
+@pytest.mark.parametrize("name", ["USED", "used", "A1_B", "USED  ", "1ABC", "_ABC", "A B",
+                                  "A-B", "A:B", "ÄBC", "AB\xff", " AB", "A", "Z9", "a_"])
+def test_names_are_checked_by_3_10_the_same(name):
+    """The compiled walk's name verdict and the link's NAME_CHARSET report agree with the
+    Python rule for names the rule treats apart (leading digit or _, blanks, other bytes)."""
+    raw = name.encode("latin-1")
+    records = GOOD + bytes([len(raw), 1]) + raw + (7).to_bytes(2, "little") + b"\x02\x00" + \
+        seeds.i16(5) + b"\x00"
+    args = _one(records)
+    assert not _declines(args)
+    _same(args)
+    section, base, hard, soft, fmt = args
+    reports = []
+    for kernels in (True, False):
+        before = _accel.use_kernels(kernels)
+        try:
+            sink = Diagnostics("lenient", 100)
+            walk = walk_records(section, base, hard, soft, fmt, sink, DEFAULT)
+            ParameterIndex(walk, section, base, fmt, sink, DEFAULT)
+            reports.append([(d.code, d.message) for d in sink])
+        finally:
+            _accel.use_kernels(before)
+    assert reports[0] == reports[1]
+    follows = _NAME_OK(raw.rstrip(b" ")) is not None
+    assert any(code == "NAME_CHARSET" for code, _ in reports[0]) == (not follows)
