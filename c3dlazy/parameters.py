@@ -489,8 +489,9 @@ class Parameter:
             return [] if ref.type == -1 else np.zeros(0, dtype=_EMPTY_DTYPES[ref.type])
         raw = self.raw
         if ref.type == -1:
-            strings = self._strings_from(raw)
-            return strings[0] if len(ref.dims) <= 1 else strings
+            if len(ref.dims) <= 1:      # one string (ANALOG:FORMAT, units): _strings_from's [0]
+                return _decode_text(_clean_string(raw), self._key, self._index.sink)
+            return self._strings_from(raw)
         if not ref.dims:
             return self._scalar_from(raw)
         return self._numeric_from(raw).reshape(ref.dims, order="F")
