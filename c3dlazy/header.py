@@ -155,7 +155,11 @@ def read_header(source, sink: Diagnostics
                           where="header", offset=0)
     # one read when the whole block is there (the key is still checked before the size)
     whole = size_known >= BLOCK
-    block1 = source.read(0, BLOCK, "header") if whole else source.read(0, 2, "header word 1")
+    # a file (size known) whose parameters start at block 2, as nearly all do: block 1 and
+    # the parameter-section header in one read
+    ahead = 4 if size is not None and size >= BLOCK + 4 and not hasattr(source, "ensure") else 0
+    block1 = source.read(0, BLOCK + ahead, "header") if whole else \
+        source.read(0, 2, "header word 1")
     pb, key = block1[0], block1[1]
     if key != KEY:
         raise NotC3DError(f"byte 1 is 0x{key:02X}, not the C3D key 0x50", code="NOT_C3D",
@@ -171,7 +175,8 @@ def read_header(source, sink: Diagnostics
         source.ensure(pstart + 4)
     avail = source.size if source.size is not None else source.available
     if ok_pointer and pstart + 4 <= avail:
-        b = source.read(pstart, 4, "parameter section header")
+        b = block1[BLOCK:] if pb == 2 and ahead else \
+            source.read(pstart, 4, "parameter section header")
         psh = ParameterSectionHeader(pstart, bytes(b[0:2]), b[2], b[3])
     else:
         why = "points at the header itself" if pb == 1 else "is 0" if pb == 0 else \
