@@ -20,7 +20,15 @@ import os
 
 import numpy as np
 import pytest
-from compare import baseline, baseline_open, best, make_file, with_numpy_path
+from compare import (
+    BASELINE_PARAMETERS,
+    baseline,
+    baseline_open,
+    baseline_open_names,
+    best,
+    make_file,
+    with_numpy_path,
+)
 
 import c3dlazy
 from c3dlazy import _accel
@@ -51,9 +59,12 @@ LIMITS = {
     "select_points": 0.2,     # points[:, [3, 7]] over a whole points read
     "select_analog": 1.0,     # analogs[:, 0] over a whole analogs read (same cache lines)
     # open + close over compare.baseline_open (block 1, the parameter section, one walk of
-    # the record names); 5.2-6.0x measured after the open profile (README), 7.8-10.4x before
-    "open": {"intel-float": 7.0, "intel-int": 7.0, "mips-float": 7.0, "mips-int": 7.0,
-             "dec-float": 7.5, "dec-int": 7.5},
+    # its records, the numbers the baseline's read uses): 1.3-2.0x measured (README)
+    "open": {"intel-float": 2.6, "intel-int": 2.6, "mips-float": 2.6, "mips-int": 2.6,
+             "dec-float": 2.0, "dec-int": 2.0},
+    # ... and over its walk of the record names alone: 3.1-3.4x (5.2-6.3x before the open
+    # work of the 2026-12-18 evening, 7.8-10.4x before the open profile)
+    "open_names": 4.3,
 }
 TARGETS = {"read_all": {"intel-float": 0.5, "intel-int": 0.5, "mips-float": 0.7, "mips-int": 0.7},
            "window": 1.0, "stream": 0.8, "open": 2.0}
@@ -167,6 +178,20 @@ def test_baseline_open(benchmark, capture):
     benchmark(baseline_open, path)
 
 
+def test_baseline_open_reads_what_the_baseline_uses(capture):
+    """The baseline's header parse does its work: the numbers it decodes are the file's
+    (a parse that found nothing would make every open ratio look good)."""
+    _kind, path, f = capture
+    got = baseline_open(path)
+    assert got["words"][0] == f.header.point_count
+    assert float(got["scale"]) == f.header.scale and float(got["rate"]) == f.header.frame_rate
+    for key in BASELINE_PARAMETERS:
+        if key in f.parameters:
+            want = np.asarray(f.parameters[key].value, dtype=np.float64).ravel(order="F")
+            assert np.array_equal(np.asarray(got[key], dtype=np.float64).ravel(), want), key
+    assert set(got) >= {"POINT:USED", "POINT:SCALE", "ANALOG:SCALE", "ANALOG:OFFSET"}
+
+
 def test_ratios(capture, record_property):
     """Every task interleaved with the baseline; ratio limits checked outside quick mode."""
     kind, path, f = capture
@@ -196,9 +221,10 @@ def test_ratios(capture, record_property):
             lambda: [None for _ in f.iter_chunks()],
             lambda: with_numpy_path(lambda: [None for _ in f.iter_chunks()])], rounds)
         ratios["kernel_read_all"], ratios["kernel_stream"] = k_all / n_all, k_stream / n_stream
-    # open is ~0.3 ms: more rounds for the same confidence
-    bo, co = best([lambda: baseline_open(path), lambda: c3dlazy.open(path).close()], rounds * 5)
-    ratios["open"] = co / bo
+    # open is ~0.15 ms: more rounds for the same confidence
+    bo, bn, co = best([lambda: baseline_open(path), lambda: baseline_open_names(path),
+                       lambda: c3dlazy.open(path).close()], rounds * 5)
+    ratios["open"], ratios["open_names"] = co / bo, co / bn
     for task, r in ratios.items():
         record_property(task, round(r, 3))
         target = TARGETS.get(task)

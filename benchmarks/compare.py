@@ -24,13 +24,16 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import resource
+import struct
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -126,26 +129,71 @@ def _mapped_records(path: Path, f: c3dlazy.C3DFile, lo: int = 0, n: int | None =
                      shape=(lay.frame_count - lo if n is None else n,))
 
 
-def baseline_open(path: Path) -> int:
-    """The plain header parse: block 1, the parameter section, one walk of its records."""
+def _plain_walk(path: Path) -> tuple[bytes, bytes, bytes, dict, dict]:
+    """Block 1, the parameter section, one walk of its records: where each record is."""
     with open(path, "rb") as fh:
         head = fh.read(512)
         fh.seek((head[0] - 1) * 512)
         start = fh.read(4)
-        big = start[3] == 86
         sec = fh.read(start[2] * 512 - 4)
-    names = {}
+    big = start[3] == 86
+    groups: dict[bytes, int] = {}
+    params: dict[tuple[int, bytes], int] = {}
     i = 0
     while i + 4 <= len(sec):
         nlen = abs(int.from_bytes(sec[i:i + 1], "little", signed=True))
         gid = int.from_bytes(sec[i + 1:i + 2], "little", signed=True)
         j = i + 2 + nlen
         step = int.from_bytes(sec[j:j + 2], "big" if big else "little")
-        names[(gid, sec[i + 2:j])] = j + 2
+        if gid < 0:
+            groups[sec[i + 2:j].upper()] = -gid
+        else:
+            params[(gid, sec[i + 2:j].upper())] = j + 2
         if nlen == 0 or step == 0:
             break
         i = j + step
-    return len(names)
+    return head, start, sec, groups, params
+
+
+def baseline_open_names(path: Path) -> int:
+    """The floor of a header parse: the walk of the record names, no value decoded."""
+    return len(_plain_walk(path)[4])
+
+
+#: what the baseline's read maps and calibrates the frames with (besides the header words)
+BASELINE_PARAMETERS = ("POINT:USED", "POINT:SCALE", "POINT:RATE", "POINT:DATA_START",
+                       "POINT:FRAMES", "ANALOG:USED", "ANALOG:RATE", "ANALOG:GEN_SCALE",
+                       "ANALOG:SCALE", "ANALOG:OFFSET")
+
+
+def baseline_open(path: Path) -> dict[str, Any]:
+    """The plain header parse of the baseline: the walk, then the numbers its read uses
+    (header words, the :data:`BASELINE_PARAMETERS` it finds), checked for nothing; written
+    lean (struct for single numbers, numpy for arrays and VAX reals, as its read does)."""
+    head, start, sec, groups, params = _plain_walk(path)
+    vax = start[3] == 85
+    o = ">" if start[3] == 86 else "<"
+    real = "<u4" if vax else o + "f4"
+    out: dict[str, Any] = {"words": struct.unpack_from(o + "10H", head, 2)}
+    if vax:
+        out["scale"], out["rate"] = _plain_vax(np.frombuffer(head, real, 3, 12)[[0, 2]])
+    else:
+        out["scale"], out["rate"] = struct.unpack_from(o + "f4xf", head, 12)
+    for key in BASELINE_PARAMETERS:
+        group, name = key.encode().split(b":")
+        at = params.get((groups.get(group, 0), name))
+        if at is None:
+            continue
+        typ = int.from_bytes(sec[at:at + 1], "little", signed=True)
+        nd = sec[at + 1]
+        at += 2 + nd
+        if nd == 0 and (typ in (1, 2) or (typ == 4 and not vax)):
+            out[key] = struct.unpack_from(o + {1: "b", 2: "h", 4: "f"}[typ], sec, at)[0]
+            continue
+        count = math.prod(sec[at - nd:at])
+        v = np.frombuffer(sec, {-1: "S1", 1: "i1", 2: o + "i2", 4: real}[typ], count, at)
+        out[key] = _plain_vax(v) if typ == 4 and vax else v
+    return out
 
 
 def best(fns, repeat: int) -> list[float]:
@@ -240,11 +288,13 @@ def run_local(path: Path, repeat: int) -> dict[str, float]:
         dst.write(src.read(f.layout.data_offset))
     os.truncate(sparse, 10 * 2 ** 30)
     try:
-        bo, co, cs = best([lambda: baseline_open(path), lambda: c3dlazy.open(path).close(),
-                           lambda: c3dlazy.open(sparse, mode="lenient").close()], repeat * 5)
+        bo, bn, co, cs = best([lambda: baseline_open(path), lambda: baseline_open_names(path),
+                               lambda: c3dlazy.open(path).close(),
+                               lambda: c3dlazy.open(sparse, mode="lenient").close()], repeat * 5)
     finally:
         os.unlink(sparse)
     r["open_ratio"] = co / bo
+    r["open_names_ratio"] = co / bn
     r["open_ms"] = co * 1e3
     r["open_sparse_ms"] = cs * 1e3
     return r
@@ -365,7 +415,8 @@ def report(kind: str, path: Path, repeat: int, peers: list[str], fresh_repeat: i
     print(f"  floor: numpy copy of the data section into fresh memory {r['floor_copy']:.2f}x "
           f"(c3dlazy read all = {r['floor_read_vs_copy']:.2f} of that copy)")
     print(f"  open                              {r['open_ratio']:.2f}x the plain header "
-          f"parse, {r['open_ms']:.2f} ms; 10 GB sparse file {r['open_sparse_ms']:.2f} ms")
+          f"parse ({r['open_names_ratio']:.2f}x its walk of the names alone), "
+          f"{r['open_ms']:.3f} ms; 10 GB sparse file {r['open_sparse_ms']:.3f} ms")
     tools = ["c3dlazy"] + [p for p in peers if available(p)]
     missing = [p for p in peers if not available(p)]
     if missing:
