@@ -13,7 +13,8 @@ Every source offers the same small interface:
 Every access is bounds-checked against the real size *before* any page is
 touched, so a mapped file that shrinks after opening raises
 :class:`TruncatedError` instead of killing the process with SIGBUS (the check
-is one ``fstat`` per access: cheap next to the slice it guards).
+is one ``fstat`` per view of the mapping: cheap next to the slice it guards; a
+positioned read tells a shrunk file by reading short).
 """
 
 from __future__ import annotations
