@@ -894,6 +894,25 @@ def _analog_signed(index: ParameterIndex, sink: Diagnostics, engine: UnsignedEng
     return True
 
 
+@dataclass(slots=True)
+class _Draft:
+    """The counts, storage and scale of a layout while the rules settle them."""
+
+    P: int
+    A: int = 0
+    S: int = 0
+    ps: float | None = None          # POINT:SCALE, when finite
+    hs: float | None = None          # the header scale, when finite
+    scale: float | None = None
+    scale_source: str = "header"
+    storage: str = "int"
+    storage_ambiguous: bool = False
+
+    @property
+    def frame_bytes(self) -> int:
+        return (4 * self.P + self.A * self.S) * (2 if self.storage == "int" else 4)
+
+
 def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, size: int | None,
                    sink: Diagnostics, limits: Limits, engine: UnsignedEngine,
                    peek: Peek | None = None, tail_deferred: bool = False,
@@ -906,128 +925,36 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
     arrived) leaves them to the end of the input (``interp["padding_deferred"]``,
     ``interp["trailing_deferred"]``), with the report of a count taken from the size
     (``interp["count_deferred"]``, its rule ``interp["count_rule"]``).
+
+    The rules run in the order of C3D-FORMAT.md (and so do their reports): points, scale
+    and storage, rates and analog counts, the data start with the layout they give, the
+    conflicts the file size settles, the frame count, what follows the frames.
     """
     c = _Ctx(header, index, size, sink, engine, limits, peek=peek, tail_deferred=tail_deferred)
-    interp = c.interp
     h = header
-    params_end = index.walk.end if index.walk.records else 0
     _header_word_evidence(h, engine)
-
-    # -- points ----------------------------------------------------------------
     p_par, _ = _count(index, "POINT:USED", engine, sink)
-    P = p_par if p_par is not None else h.point_count
-
-    # -- storage and scale (5.2, 5.3) --------------------------------------------
-    ps = _real(index, "POINT:SCALE", sink)
-    if ps is not None and not math.isfinite(ps):
-        sink.report("SCALE_INVALID", "POINT:SCALE", f"POINT:SCALE = {ps} is not finite; "
-                    "using the header scale, else the storage the file size gives",
-                    raw=ps, chosen="header / file size", severity=Severity.ERROR,
-                    error=InvalidDataError)
-        ps = None
-    hs = h.scale if math.isfinite(h.scale) else None
-    if ps is None and hs is None and (P or h.analog_per_frame):
-        sink.report("SCALE_INVALID", "header words 7-8", f"header scale {h.scale} is not "
-                    "finite and there is no POINT:SCALE; the file size gives the storage",
-                    raw=h.scale, chosen="file size", severity=Severity.ERROR,
-                    error=InvalidDataError, offset=12)
-    scale = ps if ps is not None else hs
-    scale_source = "POINT:SCALE" if ps is not None else "header"
-    if ps is not None and hs is not None and ps != 0 and hs != 0 and abs(abs(ps) - abs(hs)) > \
-            1e-6 * max(abs(ps), abs(hs)) and (ps > 0) == (hs > 0):
-        sink.report("SCALE_CONFLICT", "header words 7-8 / POINT:SCALE",
-                    f"header scale {hs:g} differs from POINT:SCALE {ps:g}; using POINT:SCALE",
-                    raw={"header": hs, "POINT:SCALE": ps}, chosen=ps)
-        interp["header_scale"] = hs
-    storage_ambiguous = (ps is not None and hs is not None and ps != 0 and hs != 0
-                         and (ps > 0) != (hs > 0)) or scale is None or scale == 0
-    storage = "float" if (scale is not None and scale < 0) else "int"
-
-    # -- rates and analog counts (6.5) --------------------------------------------
-    frames_present = bool(P or h.analog_per_frame)
-    point_rate_par = _rate(index, "POINT:RATE", sink, frames_present)
-    header_rate = h.frame_rate if math.isfinite(h.frame_rate) and \
-        0 < h.frame_rate < MAX_RATE else None
-    if point_rate_par is not None:
-        point_rate = point_rate_par
-        interp["point_rate_source"] = "POINT:RATE"
-    elif header_rate is not None:
-        point_rate = header_rate
-        interp["point_rate_source"] = "header"
-        if index.find("POINT:RATE") is not None and frames_present:
-            sink.report("RATE_FALLBACK", "POINT:RATE", f"using the header rate {header_rate:g}",
-                        raw=None, chosen=header_rate)
-    else:
-        if frames_present:
-            sink.report("RATE_INVALID", "POINT:RATE / header words 11-12",
-                        f"no usable point rate (POINT:RATE absent or invalid, header "
-                        f"{h.frame_rate}); times are unavailable", raw=h.frame_rate,
-                        chosen=0.0)
-        point_rate = 0.0
-        interp["point_rate_source"] = "none"
+    d = _Draft(p_par if p_par is not None else h.point_count)
+    _scale(c, d)
+    frames_present = bool(d.P or h.analog_per_frame)
+    point_rate = _point_rate(c, frames_present)
     a_par, _ = _count(index, "ANALOG:USED", engine, sink)
     analog_rate_par = _rate(index, "ANALOG:RATE", sink, bool(a_par or h.analog_per_frame))
-    A, S, analog_options = _analog_counts(c, a_par, point_rate, analog_rate_par)
-    for name, value, limit in (("points", P, limits.max_points),
-                             ("analog channels", A, limits.max_analog_channels),
-                             ("analog samples per frame", S, limits.max_analog_samples_per_frame)):
-        if value > limit:
-            raise LimitExceededError(f"{value} {name} exceed the limit of {limit}",
-                                     code="LIMIT_COUNTS", where=name)
+    d.A, d.S, analog_options = _analog_counts(c, a_par, point_rate, analog_rate_par)
+    _check_counts(d, limits)
 
     # -- data start with the preliminary layout (1.4) --------------------------------
     cands, order, finfo = _frame_candidates(c)
     declared = cands[order[0]] if order else None
-    w = 2 if storage == "int" else 4
-    d_block, d_source, d_info = _data_start(c, h.parameter_block, params_end,
-                                            (4 * P + A * S) * w, declared)
-
-    # -- conflicts the file size must settle (5.2, 5.7) -------------------------------
-    if p_par is not None and p_par != h.point_count:
-        best = _choose_by_fit(c, "POINTS_CONFLICT", "header word 2 / POINT:USED",
-                              {"POINT:USED": (p_par, A * S, w),
-                               "header": (h.point_count, A * S, w)},
-                              d_block, declared,
-                              f"POINT:USED = {p_par} but header word 2 = {h.point_count}")
-        P = p_par if best == "POINT:USED" else h.point_count
-        interp["points_source"] = best
-    if analog_options:
-        opts = {k: (P, a * s, w) for k, (a, s) in analog_options.items()}
-        best = _choose_by_fit(c, "ANALOG_CONFLICT", "ANALOG:USED / header words 3, 10", opts,
-                              d_block, declared,
-                              f"ANALOG:USED = {A}, word 3 = {h.analog_per_frame}, word 10 = "
-                              f"{h.analog_samples_per_frame} disagree")
-        A, S = analog_options[best]
-        interp["analog_source"] = best
-    if storage_ambiguous and (P or A * S):
-        opts = {"int": (P, A * S, 2), "float": (P, A * S, 4)}
-        if P and scale == 0:
-            # 9.2 #21: integer points need a scale; only a decisive float layout is exempt
-            likely, decisive = _rank_by_fit(c, opts, d_block, declared)
-            if not (decisive and likely == "float"):
-                sink.report("SCALE_INVALID", scale_source if scale_source == "POINT:SCALE"
-                            else "header words 7-8",
-                            f"scale 0 with {P} points: integer coordinates cannot be scaled; "
-                            "storage from the file size, scale magnitude 1.0",
-                            raw=0.0, chosen=1.0, severity=Severity.ERROR,
-                            error=InvalidDataError)
-        storage = _choose_by_fit(c, "FORMAT_AMBIGUOUS", "header words 7-8 / POINT:SCALE", opts,
-                                 d_block, declared,
-                                 f"scale header {hs} / POINT:SCALE {ps} does not give the storage")
-        if scale is None or scale == 0 or (scale < 0) != (storage == "float"):
-            scale = -1.0 if storage == "float" else 1.0
-        interp["storage_source"] = "file size"
-    else:
-        interp["storage_source"] = scale_source
-    if storage == "int" and P and not scale:
-        scale = 1.0          # integer points need a scale; the ambiguity was reported above
-    if scale is None:
-        scale = -1.0
-    fb = (4 * P + A * S) * (2 if storage == "int" else 4)
+    params_end = index.walk.end if index.walk.records else 0
+    d_block, d_source, d_info = _data_start(c, h.parameter_block, params_end, d.frame_bytes,
+                                            declared)
+    scale = _settle_by_size(c, d, p_par, analog_options, d_block, declared)
+    fb = d.frame_bytes
     if fb > _MAX_FRAME_BYTES:
-        raise LimitExceededError(f"a frame of {fb} bytes ({P} points, {A} x {S} analog values) "
-                                 f"exceeds {_MAX_FRAME_BYTES} bytes", code="LIMIT_FRAME_BYTES",
-                                 where="frame layout")
+        raise LimitExceededError(f"a frame of {fb} bytes ({d.P} points, {d.A} x {d.S} analog "
+                                 f"values) exceeds {_MAX_FRAME_BYTES} bytes",
+                                 code="LIMIT_FRAME_BYTES", where="frame layout")
 
     # -- frame count (6.3) -----------------------------------------------------------
     F, frame_source, cap = _frame_count(c, cands, order, finfo, d_block, fb, point_rate)
@@ -1036,28 +963,15 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
                     f"{F} ({frame_source})", raw=cands, chosen=F, severity=Severity.INFO)
     if size is not None and d_block and fb:
         _report_trailing(c, (d_block - 1) * BLOCK + F * fb, F, point_rate)
-    first = finfo["trial"][0] if "trial" in finfo else h.first_frame
-
-    analog_rate = 0.0
-    if analog_rate_par and analog_rate_par > 0:
-        analog_rate = analog_rate_par
-        if point_rate > 0 and S and abs(analog_rate_par - point_rate * S) > 1e-3 * analog_rate_par:
-            sink.report("ANALOG_RATE_NONINTEGER", "ANALOG:RATE",
-                        f"ANALOG:RATE {analog_rate_par:g} is not POINT:RATE x S = "
-                        f"{point_rate * S:g}; the data hold {S} samples per frame",
-                        raw=analog_rate_par, chosen=analog_rate_par, severity=Severity.INFO)
-    elif A:
-        analog_rate = point_rate * S
-        if index.find("ANALOG:RATE") is not None:
-            sink.report("RATE_FALLBACK", "ANALOG:RATE", f"analog rate derived as point rate x S "
-                        f"= {analog_rate:g}", raw=None, chosen=analog_rate)
+    analog_rate = _analog_rate(c, d, analog_rate_par, point_rate)
     analog_signed = _analog_signed(index, sink, engine)
 
+    interp = c.interp
     interp.update({
         "processor": fmt.name,
-        "storage": storage,
+        "storage": d.storage,
         "scale": scale,
-        "scale_source": scale_source,
+        "scale_source": d.scale_source,
         "data_start": d_block,
         "data_start_source": d_source,
         "data_start_candidates": d_info["candidates"],
@@ -1066,13 +980,154 @@ def resolve_layout(header: Header, index: ParameterIndex, fmt: NumberFormat, siz
         "frame_count_candidates": cands,
         "frame_count_cap": cap,
         "analog_format": "signed" if analog_signed else "unsigned",
-        "residual_word": "int16" if storage == "int" else "real converted to a 16-bit word",
+        "residual_word": "int16" if d.storage == "int" else "real converted to a 16-bit word",
     })
     layout = FrameLayout(
-        processor=fmt.name, storage=storage, point_count=P, analog_channel_count=A,
-        analog_samples_per_frame=S, scale=float(scale), data_start_block=d_block,
-        frame_count=F, declared_frame_count=declared, first_frame=first,
+        processor=fmt.name, storage=d.storage, point_count=d.P, analog_channel_count=d.A,
+        analog_samples_per_frame=d.S, scale=float(scale), data_start_block=d_block,
+        frame_count=F, declared_frame_count=declared,
+        first_frame=finfo["trial"][0] if "trial" in finfo else h.first_frame,
         point_rate=float(point_rate), analog_rate=float(analog_rate),
         analog_signed=analog_signed, file_size=size,
         open_ended=bool(interp.get("open_ended", False)))
     return layout, interp
+
+
+def _scale(c: _Ctx, d: _Draft) -> None:
+    """POINT:SCALE against the header scale, and the storage the sign gives (5.2, 5.3)."""
+    h, sink = c.header, c.sink
+    ps = _real(c.index, "POINT:SCALE", sink)
+    if ps is not None and not math.isfinite(ps):
+        sink.report("SCALE_INVALID", "POINT:SCALE", f"POINT:SCALE = {ps} is not finite; "
+                    "using the header scale, else the storage the file size gives",
+                    raw=ps, chosen="header / file size", severity=Severity.ERROR,
+                    error=InvalidDataError)
+        ps = None
+    hs = h.scale if math.isfinite(h.scale) else None
+    if ps is None and hs is None and (d.P or h.analog_per_frame):
+        sink.report("SCALE_INVALID", "header words 7-8", f"header scale {h.scale} is not "
+                    "finite and there is no POINT:SCALE; the file size gives the storage",
+                    raw=h.scale, chosen="file size", severity=Severity.ERROR,
+                    error=InvalidDataError, offset=12)
+    scale = ps if ps is not None else hs
+    if ps is not None and hs is not None and ps != 0 and hs != 0 and abs(abs(ps) - abs(hs)) > \
+            1e-6 * max(abs(ps), abs(hs)) and (ps > 0) == (hs > 0):
+        sink.report("SCALE_CONFLICT", "header words 7-8 / POINT:SCALE",
+                    f"header scale {hs:g} differs from POINT:SCALE {ps:g}; using POINT:SCALE",
+                    raw={"header": hs, "POINT:SCALE": ps}, chosen=ps)
+        c.interp["header_scale"] = hs
+    d.ps, d.hs, d.scale = ps, hs, scale
+    d.scale_source = "POINT:SCALE" if ps is not None else "header"
+    d.storage_ambiguous = (ps is not None and hs is not None and ps != 0 and hs != 0
+                           and (ps > 0) != (hs > 0)) or scale is None or scale == 0
+    d.storage = "float" if (scale is not None and scale < 0) else "int"
+
+
+def _point_rate(c: _Ctx, frames_present: bool) -> float:
+    """POINT:RATE, else the header rate, else 0 (times unavailable) (6.5)."""
+    h, sink, interp = c.header, c.sink, c.interp
+    point_rate_par = _rate(c.index, "POINT:RATE", sink, frames_present)
+    header_rate = h.frame_rate if math.isfinite(h.frame_rate) and \
+        0 < h.frame_rate < MAX_RATE else None
+    if point_rate_par is not None:
+        interp["point_rate_source"] = "POINT:RATE"
+        return point_rate_par
+    if header_rate is not None:
+        interp["point_rate_source"] = "header"
+        if c.index.find("POINT:RATE") is not None and frames_present:
+            sink.report("RATE_FALLBACK", "POINT:RATE", f"using the header rate {header_rate:g}",
+                        raw=None, chosen=header_rate)
+        return header_rate
+    if frames_present:
+        sink.report("RATE_INVALID", "POINT:RATE / header words 11-12",
+                    f"no usable point rate (POINT:RATE absent or invalid, header "
+                    f"{h.frame_rate}); times are unavailable", raw=h.frame_rate,
+                    chosen=0.0)
+    interp["point_rate_source"] = "none"
+    return 0.0
+
+
+def _check_counts(d: _Draft, limits: Limits) -> None:
+    for name, value, limit in (("points", d.P, limits.max_points),
+                               ("analog channels", d.A, limits.max_analog_channels),
+                               ("analog samples per frame", d.S,
+                                limits.max_analog_samples_per_frame)):
+        if value > limit:
+            raise LimitExceededError(f"{value} {name} exceed the limit of {limit}",
+                                     code="LIMIT_COUNTS", where=name)
+
+
+def _settle_by_size(c: _Ctx, d: _Draft, p_par: int | None,
+                    analog_options: dict[str, tuple[int, int]], d_block: int,
+                    declared: int | None) -> float:
+    """The conflicts the file size must settle (5.2, 5.7): points, analog counts, storage;
+    returns the scale."""
+    h, interp = c.header, c.interp
+    w = 2 if d.storage == "int" else 4
+    if p_par is not None and p_par != h.point_count:
+        best = _choose_by_fit(c, "POINTS_CONFLICT", "header word 2 / POINT:USED",
+                              {"POINT:USED": (p_par, d.A * d.S, w),
+                               "header": (h.point_count, d.A * d.S, w)},
+                              d_block, declared,
+                              f"POINT:USED = {p_par} but header word 2 = {h.point_count}")
+        d.P = p_par if best == "POINT:USED" else h.point_count
+        interp["points_source"] = best
+    if analog_options:
+        opts = {k: (d.P, a * s, w) for k, (a, s) in analog_options.items()}
+        best = _choose_by_fit(c, "ANALOG_CONFLICT", "ANALOG:USED / header words 3, 10", opts,
+                              d_block, declared,
+                              f"ANALOG:USED = {d.A}, word 3 = {h.analog_per_frame}, word 10 = "
+                              f"{h.analog_samples_per_frame} disagree")
+        d.A, d.S = analog_options[best]
+        interp["analog_source"] = best
+    if d.storage_ambiguous and (d.P or d.A * d.S):
+        _storage_by_size(c, d, d_block, declared)
+    else:
+        interp["storage_source"] = d.scale_source
+    if d.storage == "int" and d.P and not d.scale:
+        d.scale = 1.0        # integer points need a scale; the ambiguity was reported above
+    if d.scale is None:
+        d.scale = -1.0
+    return d.scale
+
+
+def _storage_by_size(c: _Ctx, d: _Draft, d_block: int, declared: int | None) -> None:
+    """Integer or float storage when the scales do not say (5.3, 9.2 #21)."""
+    opts = {"int": (d.P, d.A * d.S, 2), "float": (d.P, d.A * d.S, 4)}
+    if d.P and d.scale == 0:
+        # 9.2 #21: integer points need a scale; only a decisive float layout is exempt
+        likely, decisive = _rank_by_fit(c, opts, d_block, declared)
+        if not (decisive and likely == "float"):
+            c.sink.report("SCALE_INVALID", d.scale_source if d.scale_source == "POINT:SCALE"
+                          else "header words 7-8",
+                          f"scale 0 with {d.P} points: integer coordinates cannot be scaled; "
+                          "storage from the file size, scale magnitude 1.0",
+                          raw=0.0, chosen=1.0, severity=Severity.ERROR,
+                          error=InvalidDataError)
+    d.storage = _choose_by_fit(c, "FORMAT_AMBIGUOUS", "header words 7-8 / POINT:SCALE", opts,
+                               d_block, declared,
+                               f"scale header {d.hs} / POINT:SCALE {d.ps} does not give the "
+                               "storage")
+    if d.scale is None or d.scale == 0 or (d.scale < 0) != (d.storage == "float"):
+        d.scale = -1.0 if d.storage == "float" else 1.0
+    c.interp["storage_source"] = "file size"
+
+
+def _analog_rate(c: _Ctx, d: _Draft, analog_rate_par: float | None, point_rate: float
+                 ) -> float:
+    """ANALOG:RATE, else point rate x S (6.5)."""
+    if analog_rate_par and analog_rate_par > 0:
+        if point_rate > 0 and d.S and \
+                abs(analog_rate_par - point_rate * d.S) > 1e-3 * analog_rate_par:
+            c.sink.report("ANALOG_RATE_NONINTEGER", "ANALOG:RATE",
+                          f"ANALOG:RATE {analog_rate_par:g} is not POINT:RATE x S = "
+                          f"{point_rate * d.S:g}; the data hold {d.S} samples per frame",
+                          raw=analog_rate_par, chosen=analog_rate_par, severity=Severity.INFO)
+        return analog_rate_par
+    if not d.A:
+        return 0.0
+    analog_rate = point_rate * d.S
+    if c.index.find("ANALOG:RATE") is not None:
+        c.sink.report("RATE_FALLBACK", "ANALOG:RATE", f"analog rate derived as point rate x S "
+                      f"= {analog_rate:g}", raw=None, chosen=analog_rate)
+    return analog_rate
