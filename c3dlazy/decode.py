@@ -182,10 +182,7 @@ def decode_raw_analogs(layout: FrameLayout, records: np.ndarray, sink: Diagnosti
         return flat.astype(np.uint16 if not layout.analog_signed else np.int16)
     if layout.processor == "dec":
         vals, reserved = vax_to_ieee(np.ascontiguousarray(flat))
-        if reserved and sink is not None:
-            sink.report("DEC_RESERVED_OPERAND", "analog data",
-                        f"{reserved} VAX reserved operands in analog data read as NaN",
-                        raw=reserved, chosen="nan")
+        _report_reserved(sink, reserved)
         return vals
     return flat.astype(np.float32)
 
@@ -265,9 +262,14 @@ def decode_analogs(layout: FrameLayout, records: np.ndarray, cal: AnalogCalibrat
     # split by the bytes the frames hold, not those returned: one channel of many still
     # reads every cache line of the analog block
     frame_bytes = max(4 * cols, raw.shape[2] * raw.itemsize) * S
-    reserved = sum(parallel.run_parts(work, parallel.split(n, frame_bytes, align=step)))
+    _report_reserved(sink, sum(parallel.run_parts(work, parallel.split(n, frame_bytes,
+                                                                       align=step))))
+    return res
+
+
+def _report_reserved(sink: Diagnostics | None, reserved: int) -> None:
+    """The VAX reserved operands of an analog read (NaN in the result)."""
     if reserved and sink is not None:
         sink.report("DEC_RESERVED_OPERAND", "analog data",
                     f"{reserved} VAX reserved operands in analog data read as NaN",
                     raw=reserved, chosen="nan")
-    return res
