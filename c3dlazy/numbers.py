@@ -18,7 +18,7 @@ import functools
 import struct
 import threading
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -263,14 +263,14 @@ class NumberFormat:
     int16: np.dtype
     uint16: np.dtype
     float32: np.dtype    # storage dtype of reals; for DEC the raw ``<u4`` pattern
+    #: VAX F reals (DEC); the struct byte order of the words (MIPS: big-endian). Fields,
+    #: not properties: every small value an open decodes asks for them
+    vax: bool = field(init=False)
+    byteorder: str = field(init=False)
 
-    @property
-    def vax(self) -> bool:
-        return self.name == "dec"
-
-    @property
-    def byteorder(self) -> str:
-        return ">" if self.name == "mips" else "<"
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "vax", self.name == "dec")
+        object.__setattr__(self, "byteorder", ">" if self.name == "mips" else "<")
 
     # -- scalar readers (Python ints / floats) ---------------------------------
     def u16(self, buf: bytes | memoryview, pos: int = 0) -> int:
