@@ -155,12 +155,15 @@ class Diagnostic:
     raw: Any
     chosen: Any
     message: str
+    #: the byte offset in the input the report is about, when one is known
+    offset: int | None = None
 
     def as_dict(self) -> dict[str, Any]:
         return {
             "code": self.code,
             "severity": self.severity.value,
             "where": self.where,
+            "offset": self.offset,
             "raw": _jsonable(self.raw),
             "chosen": _jsonable(self.chosen),
             "message": self.message,
@@ -216,7 +219,7 @@ class Diagnostics:
         """
         if severity is Severity.ERROR and self.strict:
             raise (error or C3DError)(message, code=code, where=where, offset=offset)
-        self.add(Diagnostic(code, severity, where, raw, chosen, message))
+        self.add(Diagnostic(code, severity, where, raw, chosen, message, offset))
 
     def add(self, record: Diagnostic) -> None:
         if len(self._records) < self.MAX_RECORDS:

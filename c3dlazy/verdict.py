@@ -14,13 +14,16 @@ Validation record (``validate``)::
     frames_read    frames actually decoded
     points         point count (null when refused at open)
     analog_channels
-    diagnostics    [{code, severity, where, message}]
-    error          {code, message} or null
+    diagnostics    [{code, severity, where, offset, message}]
+    error          {code, message, offset} or null
+
+``offset`` is the byte offset in the input a report or refusal is about (null when it is
+about no one place: a count that disagrees, a worker out of time).
     seconds        wall time of open + full decode
 
 Info record (``info_record``) also lists ``events`` ([``Event.as_dict()``]) and
 ``force_platforms`` ([{index, type, usable, diagnostic, channels (1-based), corners,
-origin}]); either is ``{"error": {code, message}}`` when reading the view raises
+origin}]); either is ``{"error": {code, message, offset}}`` when reading the view raises
 :class:`C3DError` (strict mode refusing a parameter value the view decodes, e.g. a VAX
 reserved operand in ``EVENT:TIMES``, C3D-FORMAT.md 9.2 row 30; a value over
 ``Limits.max_value_bytes`` in either mode). Inconsistent event arrays and unusable plates
@@ -62,6 +65,7 @@ __all__ = [
     "info_record",
     "invalid_record",
     "jsonable",
+    "refusal_record",
     "summarise",
     "summary_error_record",
     "summary_record",
@@ -96,11 +100,16 @@ def jsonable(v: Any) -> Any:
 
 def diagnostic_record(d: Diagnostic) -> dict[str, Any]:
     return {"code": d.code, "severity": d.severity.value, "where": d.where,
-            "message": d.message}
+            "offset": d.offset, "message": d.message}
 
 
-def error_record(code: str, message: str) -> dict[str, str]:
-    return {"code": code, "message": message}
+def error_record(code: str, message: str, offset: int | None = None) -> dict[str, Any]:
+    return {"code": code, "message": message, "offset": offset}
+
+
+def refusal_record(exc: C3DError) -> dict[str, Any]:
+    """The error record of a :class:`C3DError`: its code, message and byte offset."""
+    return error_record(exc.code, str(exc), exc.offset)
 
 
 def verdict_of(diagnostics: Iterable[Diagnostic | dict[str, Any]],
@@ -161,7 +170,7 @@ _OS_CODES = ((FileNotFoundError, "NOT_FOUND"), (IsADirectoryError, "IS_A_DIRECTO
              (PermissionError, "PERMISSION_DENIED"))
 
 
-def _os_error(label: str, exc: OSError) -> dict[str, str]:
+def _os_error(label: str, exc: OSError) -> dict[str, Any]:
     code = next((c for t, c in _OS_CODES if isinstance(exc, t)), "OPEN_FAILED")
     return error_record(code, f"{label}: {exc.strerror or exc}")
 
@@ -212,7 +221,7 @@ def validate(source: SourceLike, *, mode: str = "lenient", name: str | None = No
         finally:
             f.close()
     except C3DError as exc:
-        error = error_record(exc.code, str(exc))
+        error = refusal_record(exc)
     except OSError as exc:
         error = _os_error(label, exc)
     finally:
@@ -235,7 +244,7 @@ def _safe(read: Any) -> Any:
     try:
         return read()
     except C3DError as exc:
-        return {"error": error_record(exc.code, str(exc))}
+        return {"error": refusal_record(exc)}
 
 
 def _plate_record(fp: Any) -> dict[str, Any]:
@@ -309,7 +318,7 @@ def summarise(source: SourceLike, *, mode: str = "lenient", name: str | None = N
                 frames_read = chunk.stop
             return summary_record(f, label, counts, frames_read)
     except C3DError as exc:
-        return summary_error_record(label, error_record(exc.code, str(exc)))
+        return summary_error_record(label, refusal_record(exc))
     except OSError as exc:
         return summary_error_record(
             label, error_record("OPEN_FAILED", f"{label}: {exc.strerror or exc}"))

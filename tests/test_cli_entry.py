@@ -37,9 +37,9 @@ def records(out: str) -> list[dict]:
         assert r["verdict"] in ("valid", "warnings", "invalid")
         assert (r["error"] is None) == (r["verdict"] != "invalid")
         if r["error"] is not None:
-            assert set(r["error"]) == {"code", "message"}
+            assert set(r["error"]) == {"code", "message", "offset"}
         for d in r["diagnostics"]:
-            assert set(d) == {"code", "severity", "where", "message"}
+            assert set(d) == {"code", "severity", "where", "offset", "message"}
             assert d["severity"] in ("info", "warn", "error")
         serious = any(d["severity"] in ("warn", "error") for d in r["diagnostics"])
         assert r["verdict"] != "valid" or not serious

@@ -33,7 +33,7 @@ def pushed_record(data: bytes, mode: str, *, size: int | None, seed: int = 0) ->
         for ch in r.close():
             frames = ch.stop
     except c3dlazy.C3DError as exc:
-        error = verdict.error_record(exc.code, str(exc))
+        error = verdict.refusal_record(exc)
     return verdict.validation_record("x", mode, r if r.ready else None, frames, error, 0.0)
 
 
@@ -151,10 +151,11 @@ def test_rotation_section_after_the_frames_gives_the_record_of_the_file(
 
 
 def _without_messages(rec: dict) -> dict:
-    """A record whose diagnostics are compared by code, severity and field only."""
+    """A record whose diagnostics are compared by code, severity and field only (not by
+    message or byte offset: a truncated count's TRUNCATED names the claimed end there)."""
     out = comparable(rec)
     out["diagnostics"] = sorted(
-        json.dumps({k: v for k, v in json.loads(d).items() if k != "message"})
+        json.dumps({k: v for k, v in json.loads(d).items() if k not in ("message", "offset")})
         for d in out["diagnostics"])
     out["error"] = out["error"] and out["error"]["code"]
     return out
@@ -166,8 +167,9 @@ def test_rotation_section_ends_a_count_from_the_size(tmp_path, how: str, mode: s
     """With its size, a pushed input whose count comes from the size ends its frames at
     the rotation section as the file does: the same count, frames and diagnostics, their
     messages included (the count's report waits for the end of the input). Not the
-    messages of a truncated count: its TRUNCATED report (an error strict mode raises at
-    once) and FRAMES_EXCEEDS_FILE are written before the section's bytes arrive."""
+    messages (nor the TRUNCATED offset) of a truncated count: its TRUNCATED report (an
+    error strict mode raises at once) and FRAMES_EXCEEDS_FILE are written before the
+    section's bytes arrive."""
     from test_rotations import LONG_F, _long_capture, count_from_size_case
     data, _ = count_from_size_case(tmp_path, how)
     path = tmp_path / f"{how}.c3d"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import c3dlazy
 from c3dlazy import verdict
 from c3dlazy.sample import SAMPLE_PATH
 
@@ -112,3 +113,43 @@ def test_info_record_keeps_a_strict_refusal_of_a_view() -> None:
     (fp,) = rec["force_platforms"]
     assert fp["usable"] is False
     assert "DEC_RESERVED_OPERAND" in [d["code"] for d in rec["diagnostics"]]
+
+
+def _record(name: str, gid: int, typ: int, dims: bytes, data: bytes) -> bytes:
+    """A parameter record whose offset leads to the next record (C3D-FORMAT.md 3.4)."""
+    body = bytes([typ & 0xFF, len(dims)]) + dims + data + b"\x00"
+    return bytes([len(name), gid]) + name.encode() + (2 + len(body)).to_bytes(2, "little") + body
+
+
+def test_verdicts_give_the_byte_offset_of_each_report_and_refusal() -> None:
+    """A record with 8 dimensions at a known byte of the section: its report names that byte
+    in the diagnostics, the validation and the info record (the offset found in the file
+    by this test, not taken from the reader)."""
+    from fuzz import seeds
+
+    head = seeds.group("POINT", 1) + seeds.param("USED", 1, 2, (), seeds.i16(0))
+    odd = _record("ODD", 1, 1, bytes([1] * 8), b"\x07")
+    data = seeds.raw_c3d(head + odd + b"\x00\x00")
+    at = data.index(b"\x03\x01ODD")                   # the record's first byte in the file
+    assert at > 512
+    lenient = verdict.validate(data, mode="lenient")
+    dims = [d for d in lenient["diagnostics"] if d["code"] == "PARAM_DIMS_OVER_7"]
+    assert len(dims) == 1 and dims[0]["offset"] == at
+    assert all(set(d) == {"code", "severity", "where", "offset", "message"}
+               for d in lenient["diagnostics"])
+    with c3dlazy.open(data, mode="lenient") as f:
+        info = verdict.info_record(f)
+        assert [d.offset for d in f.diagnostics if d.code == "PARAM_DIMS_OVER_7"] == [at]
+    assert [d["offset"] for d in info["diagnostics"] if d["code"] == "PARAM_DIMS_OVER_7"] == [at]
+
+
+def test_a_strict_refusal_gives_its_byte_offset() -> None:
+    """A parameter type code 3 at a known byte: strict refuses the file naming that byte."""
+    from fuzz import seeds
+
+    bad = _record("BAD", 1, 3, b"", b"\x00\x00\x00")
+    data = seeds.raw_c3d(seeds.group("POINT", 1) + bad + b"\x00\x00")
+    at = data.index(b"\x03\x01BAD")
+    rec = verdict.validate(data, mode="strict")
+    assert rec["verdict"] == "invalid"
+    assert rec["error"]["code"] == "RECORD_INVALID" and rec["error"]["offset"] == at

@@ -86,7 +86,7 @@ class Ingest:
             for chunk in call(*args):
                 self._take(chunk)
         except C3DError as exc:
-            self.error = verdict.error_record(exc.code, str(exc))
+            self.error = verdict.refusal_record(exc)
         finally:
             self.cpu_seconds += time.thread_time() - t0
         if self.error is None and self.cpu_seconds > self.max_seconds:
