@@ -153,10 +153,203 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
     regular = _walk_regular(buf, base, hard, soft, fmt, sink, limits)
     if regular is not None:
         return regular
-    _pair, _type_nd, offset_at = _PAIR, _TYPE_ND, _OFFSET[fmt.byteorder]
-    max_records, max_dims = limits.max_parameter_records, limits.max_dims
+    walk = _Walk(buf, base, hard, fmt, sink, limits, data_start_limit)
+    records, last_end = walk.run()
+    return _walked(records, base, hard, soft, last_end, walk.reason, walk.cut, sink)
 
-    def looks_like_record(p: int) -> bool:
+
+class _Walk:
+    """The Python walk of one parameter section: the records the compiled walk declines.
+
+    :meth:`run` is the loop; each other method reads one part of the record at ``pos``
+    and returns ``None`` where the walk stops there, having set :attr:`reason` and made
+    its report.
+    """
+
+    __slots__ = ("base", "buf", "cut", "data_start_limit", "fmt", "hard", "limits",
+                 "offset_at", "reason", "sink")
+
+    def __init__(self, buf: bytes, base: int, hard: int, fmt: NumberFormat,
+                 sink: Diagnostics, limits: Limits, data_start_limit: bool) -> None:
+        self.buf, self.base, self.hard, self.fmt = buf, base, hard, fmt
+        self.sink, self.limits, self.data_start_limit = sink, limits, data_start_limit
+        self.offset_at = _OFFSET[fmt.byteorder]
+        self.reason = "end of section"    # why the walk stopped
+        self.cut = False                  # the header data start cut a record
+
+    def run(self) -> tuple[list[RecordRef], int]:
+        """The records from the first to where the walk stops, and the end of the last."""
+        records: list[RecordRef] = []
+        max_records = self.limits.max_parameter_records
+        pos = last_end = self.base + 4
+        while True:
+            if len(records) >= max_records:
+                self.sink.report("LIMIT_PARAMETER_RECORDS", f"byte {pos}",
+                                 f"more than {max_records} parameter records",
+                                 raw=len(records), chosen="stop", severity=Severity.ERROR,
+                                 error=LimitExceededError, offset=pos)
+                self.reason = "record limit"
+                break
+            fixed = self.fixed_fields(pos)
+            if fixed is None:
+                break
+            n, g, name, off_pos, off = fixed
+            dims: tuple[int, ...]
+            if g < 0:    # a group: its description follows the offset
+                kind, gid, typ, dims = "group", -g, 0, ()
+                data_off = data_end = off_pos + 2
+            else:
+                body = self.parameter_body(pos, name, off_pos + 2)
+                if body is None:
+                    break
+                kind, gid = "parameter", g
+                typ, dims, data_off, data_end = body
+            next_pos, desc_off, desc_size, last_end = self.reconcile(pos, name, off_pos, off,
+                                                                     data_end)
+            # built as the compiled walk builds it: RecordRef.__new__ is a Python function,
+            # tuple.__new__ a frame less per record
+            records.append(tuple.__new__(RecordRef, (kind, pos, name, gid, n < 0, typ, dims,
+                                                     data_off, data_end - data_off, desc_off,
+                                                     desc_size)))
+            if next_pos is None:
+                break
+            pos = next_pos  # always > pos: past this record's offset field
+        return records, last_end
+
+    def fixed_fields(self, pos: int) -> tuple[int, int, bytes, int, int] | None:
+        """What every record opens with: name length and group id (signed, as stored),
+        the name, where the offset field is, and the offset."""
+        buf, base, hard = self.buf, self.base, self.hard
+        if pos + 2 > hard:
+            self.reason = "end of section"
+            return None
+        rel = pos - base
+        n, g = _PAIR(buf, rel)
+        if n == 0 or g == 0:
+            self.reason = "terminator"
+            return None
+        if n == -128 or g == -128:
+            self.stop("invalid record", "RECORD_INVALID",
+                      f"name length {n} / group id {g} is -128", pos, raw=(n, g))
+            return None
+        nlen = n if n > 0 else -n      # abs() without the call (once per record)
+        off_pos = pos + 2 + nlen
+        if off_pos + 2 > hard:
+            self.stop("cut record", "RECORD_INVALID",
+                      f"record name of {nlen} bytes and its offset run past byte {hard}",
+                      pos, raw=nlen, trunc=True)
+            return None
+        name = buf[rel + 2:rel + 2 + nlen]
+        if _CONTROL(name) is not None:
+            self.stop("invalid record", "RECORD_INVALID",
+                      f"record name {name!r} holds control bytes (not a record)", pos, raw=name)
+            return None
+        (off,) = self.offset_at(buf, off_pos - base)
+        return n, g, name, off_pos, off
+
+    def parameter_body(self, pos: int, name: bytes, body: int
+                       ) -> tuple[int, tuple[int, ...], int, int] | None:
+        """A parameter's type and dimensions from ``body`` (just past the offset field):
+        the type, the dimensions, and where its value bytes start and end."""
+        buf, base, hard = self.buf, self.base, self.hard
+        if body + 2 > hard:
+            self.stop("cut record", "PARAM_DATA_TRUNCATED",
+                      "parameter type and dimension count run past the section", pos, trunc=True)
+            return None
+        typ, nd = _TYPE_ND(buf, body - base)
+        if typ not in _TYPE_SIZES:
+            self.stop("invalid record", "RECORD_INVALID",
+                      f"parameter {name!r}: type code {typ} is not -1, 1, 2 or 4", pos, raw=typ)
+            return None
+        if nd > self.limits.max_dims:
+            self.stop("invalid record", "RECORD_INVALID",
+                      f"parameter {name!r}: {nd} dimensions (limit {self.limits.max_dims})", pos,
+                      raw=nd)
+            return None
+        data_off = body + 2 + nd
+        if data_off > hard:
+            self.stop("cut record", "PARAM_DATA_TRUNCATED",
+                      f"parameter {name!r}: dimensions run past the section", pos, trunc=True)
+            return None
+        dims = tuple(buf[body + 2 - base:data_off - base])
+        if nd > 7:
+            self.sink.report("PARAM_DIMS_OVER_7", f"parameter record at byte {pos}",
+                             f"parameter {name!r} has {nd} dimensions (the specification "
+                             f"allows 7)", raw=nd, chosen=nd, offset=pos)
+        size = _TYPE_SIZES[typ] * math.prod(dims)
+        data_end = data_off + size
+        if data_end > hard:
+            self.stop("cut record", "PARAM_DATA_TRUNCATED",
+                      f"parameter {name!r}: {size} value bytes at {data_off} run past byte {hard}",
+                      pos, raw=size, trunc=True)
+            return None
+        return typ, dims, data_off, data_end
+
+    def reconcile(self, pos: int, name: bytes, off_pos: int, off: int, data_end: int
+                  ) -> tuple[int | None, int, int, int]:
+        """Where the description lies and the next record starts, from the stored offset
+        and the end the description length computes: ``(next_pos, desc_off, desc_size,
+        end)``, ``next_pos`` ``None`` where the walk stops after this record."""
+        hard = self.hard
+        # the computed end: past the description the length byte after the data counts
+        desc_len = self.buf[data_end - self.base] if data_end < hard else None
+        natural_end = None if desc_len is None else data_end + 1 + desc_len
+        if natural_end is not None and natural_end > hard:
+            natural_end = None
+        desc_size = desc_len or 0
+        target = off_pos + off
+        if off == 0:                                    # the last record
+            self.reason = "offset 0"
+            if natural_end is None:
+                self.sink.report("DESC_LENGTH_MISSING", f"parameter record at byte {pos}",
+                                 f"last record {name!r}: description runs past the section; "
+                                 f"kept empty", raw=desc_len, chosen="", offset=data_end)
+                return None, data_end, 0, data_end
+            return None, data_end + 1, desc_size, natural_end
+        if target == natural_end:
+            return target, data_end + 1, desc_size, natural_end
+        if off > 0 and data_end <= target <= hard and self.looks_like_record(target):
+            if natural_end is None or target < natural_end:
+                # the description-length byte is missing or foreign: the offset skips
+                # only the data, so whatever lies between data end and target is text
+                self.sink.report("DESC_LENGTH_MISSING", f"parameter record at byte {pos}",
+                                 f"record {name!r}: description length {desc_len} disagrees "
+                                 f"with the offset; following the offset", raw=desc_len,
+                                 chosen=target - data_end, offset=data_end)
+                return target, data_end, target - data_end, target
+            return target, data_end + 1, desc_size, natural_end
+        if natural_end is not None and self.looks_like_record(natural_end):
+            self.offset_ignored(pos, name, off_pos, off, natural_end)
+            return natural_end, data_end + 1, desc_size, natural_end
+        self.stop("unreconciled offset", "RECORD_INVALID",
+                  f"record {name!r}: neither its offset {off} nor its computed end leads to a "
+                  "record", pos, raw=off)
+        # the record is kept, its end taken at its data (its description is unsure)
+        if natural_end is None:
+            return None, data_end, 0, data_end
+        return None, data_end + 1, desc_size, data_end
+
+    def offset_ignored(self, pos: int, name: bytes, off_pos: int, off: int,
+                       natural_end: int) -> None:
+        """Report the walk following the computed end over the stored offset."""
+        at = off_pos - self.base
+        swapped = int.from_bytes(self.buf[at:at + 2],
+                                 "big" if self.fmt.byteorder == "<" else "little", signed=True)
+        if off_pos + swapped == natural_end:
+            self.sink.report("OFFSET_BYTE_ORDER", f"parameter record at byte {pos}",
+                             f"record {name!r}: offset {off} is stored in the wrong byte order "
+                             f"({swapped}); following the computed end", raw=off,
+                             chosen=natural_end - off_pos, offset=off_pos)
+        else:
+            self.sink.report("OFFSET_FALLBACK", f"parameter record at byte {pos}",
+                             f"record {name!r}: offset {off} leads to byte {off_pos + off}, "
+                             f"which is not a record; following the computed end {natural_end}",
+                             raw=off, chosen=natural_end - off_pos, offset=off_pos)
+
+    def looks_like_record(self, p: int) -> bool:
+        """Whether a record (or the end of the chain) can start at ``p``: where an offset
+        and the computed end disagree, the one that leads to a record wins."""
+        buf, base, hard = self.buf, self.base, self.hard
         rel = p - base
         if p == hard:
             return True                      # the section ends exactly here
@@ -171,170 +364,16 @@ def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFor
         end = p + 2 + abs(n)
         return end + 2 <= hard and _printable(buf[rel + 2:rel + 2 + abs(n)])
 
-    records: list[RecordRef] = []
-    pos = base + 4
-    reason = "end of section"
-    cut = False
-    last_end = pos
-
-    def bad(code: str, message: str, at: int, *, raw: Any = None, trunc: bool = False) -> None:
-        nonlocal cut
-        where = f"parameter record at byte {at}"
-        if trunc and data_start_limit:
-            cut = True
-        sink.report(code, where, message + "; the walk stops here", raw=raw,
-                    chosen="keep records read so far", severity=Severity.ERROR,
-                    error=InvalidParameterError, offset=at)
-
-    while True:
-        if len(records) >= max_records:
-            sink.report("LIMIT_PARAMETER_RECORDS", f"byte {pos}",
-                        f"more than {limits.max_parameter_records} parameter records",
-                        raw=len(records), chosen="stop", severity=Severity.ERROR,
-                        error=LimitExceededError, offset=pos)
-            reason = "record limit"
-            break
-        if pos + 2 > hard:
-            reason = "end of section"
-            break
-        rel = pos - base
-        n, g = _pair(buf, rel)
-        if n == 0 or g == 0:
-            reason = "terminator"
-            break
-        if n == -128 or g == -128:
-            bad("RECORD_INVALID", f"name length {n} / group id {g} is -128", pos, raw=(n, g))
-            reason = "invalid record"
-            break
-        nlen = n if n > 0 else -n      # abs() without the call (this is the hot loop)
-        name_end = pos + 2 + nlen
-        if name_end + 2 > hard:
-            bad("RECORD_INVALID",
-                f"record name of {nlen} bytes and its offset run past byte {hard}",
-                pos, raw=nlen, trunc=True)
-            reason = "cut record"
-            break
-        name = buf[rel + 2:rel + 2 + nlen]
-        if _CONTROL(name) is not None:
-            bad("RECORD_INVALID", f"record name {name!r} holds control bytes (not a record)", pos,
-                raw=name)
-            reason = "invalid record"
-            break
-        off_pos = name_end
-        (off,) = offset_at(buf, off_pos - base)
-        body = off_pos + 2
-        locked = n < 0
-        dims: tuple[int, ...]
-        if g < 0:
-            kind, gid, typ, dims = "group", -g, 0, ()
-            if body + 1 > hard:
-                # the description-length byte is missing at the very end of the section
-                data_off = data_end = body
-                desc_len = None
-            else:
-                data_off = data_end = body
-                desc_len = buf[body - base]
-            min_target = body
-        else:
-            kind, gid = "parameter", g
-            if body + 2 > hard:
-                bad("PARAM_DATA_TRUNCATED",
-                    "parameter type and dimension count run past the section", pos, trunc=True)
-                reason = "cut record"
-                break
-            typ, nd = _type_nd(buf, body - base)
-            if typ not in _TYPE_SIZES:
-                bad("RECORD_INVALID", f"parameter {name!r}: type code {typ} is not -1, 1, 2 or 4",
-                    pos, raw=typ)
-                reason = "invalid record"
-                break
-            if nd > max_dims:
-                bad("RECORD_INVALID",
-                    f"parameter {name!r}: {nd} dimensions (limit {limits.max_dims})", pos, raw=nd)
-                reason = "invalid record"
-                break
-            if body + 2 + nd > hard:
-                bad("PARAM_DATA_TRUNCATED", f"parameter {name!r}: dimensions run past the section",
-                    pos, trunc=True)
-                reason = "cut record"
-                break
-            dims = tuple(buf[body + 2 - base:body + 2 + nd - base])
-            if nd > 7:
-                sink.report("PARAM_DIMS_OVER_7", f"parameter record at byte {pos}",
-                            f"parameter {name!r} has {nd} dimensions (the specification allows 7)",
-                            raw=nd, chosen=nd, offset=pos)
-            size = _TYPE_SIZES[typ] * math.prod(dims)
-            data_off = body + 2 + nd
-            data_end = data_off + size
-            if data_end > hard:
-                bad("PARAM_DATA_TRUNCATED",
-                    f"parameter {name!r}: {size} value bytes at {data_off} run past byte {hard}",
-                    pos, raw=size, trunc=True)
-                reason = "cut record"
-                break
-            desc_len = buf[data_end - base] if data_end + 1 <= hard else None
-            min_target = data_end
-
-        natural_end = None if desc_len is None else data_end + 1 + desc_len
-        if natural_end is not None and natural_end > hard:
-            natural_end = None
-        target = off_pos + off
-
-        desc_off, desc_size = data_end + 1, desc_len or 0
-        next_pos: int | None
-        if off == 0:
-            next_pos = None
-            if natural_end is None:
-                desc_off, desc_size = data_end, 0
-                sink.report("DESC_LENGTH_MISSING", f"parameter record at byte {pos}",
-                            f"last record {name!r}: description runs past the section; kept empty",
-                            raw=desc_len, chosen="", offset=data_end)
-        elif natural_end is not None and target == natural_end:
-            next_pos = target
-        elif off > 0 and min_target <= target <= hard and looks_like_record(target):
-            next_pos = target
-            if natural_end is None or target < natural_end:
-                # the description-length byte is missing or foreign: the offset skips
-                # only the data, so whatever lies between data end and target is text
-                desc_off, desc_size = min_target, target - min_target
-                sink.report("DESC_LENGTH_MISSING", f"parameter record at byte {pos}",
-                            f"record {name!r}: description length {desc_len} disagrees with the "
-                            f"offset; following the offset", raw=desc_len,
-                            chosen=desc_size, offset=data_end)
-        elif natural_end is not None and looks_like_record(natural_end):
-            next_pos = natural_end
-            swapped = int.from_bytes(buf[off_pos - base:off_pos - base + 2],
-                                     "big" if fmt.byteorder == "<" else "little", signed=True)
-            if off_pos + swapped == natural_end:
-                sink.report("OFFSET_BYTE_ORDER", f"parameter record at byte {pos}",
-                            f"record {name!r}: offset {off} is stored in the wrong byte order "
-                            f"({swapped}); following the computed end", raw=off,
-                            chosen=natural_end - off_pos, offset=off_pos)
-            else:
-                sink.report("OFFSET_FALLBACK", f"parameter record at byte {pos}",
-                            f"record {name!r}: offset {off} leads to byte {target}, which is not a "
-                            f"record; following the computed end {natural_end}", raw=off,
-                            chosen=natural_end - off_pos, offset=off_pos)
-        else:
-            records.append(RecordRef(kind, pos, name, gid, locked, typ, dims, data_off,
-                                     data_end - data_off, desc_off if natural_end else data_end,
-                                     desc_size if natural_end else 0))
-            last_end = data_end
-            bad("RECORD_INVALID", f"record {name!r}: neither its offset {off} nor its computed end "
-                "leads to a record", pos, raw=off)
-            reason = "unreconciled offset"
-            break
-
-        records.append(RecordRef(kind, pos, name, gid, locked, typ, dims, data_off,
-                                 data_end - data_off, desc_off, desc_size))
-        desc_end = desc_off + desc_size
-        last_end = desc_end if desc_end > data_end else data_end
-        if next_pos is None:
-            reason = "offset 0"
-            break
-        pos = next_pos  # always > pos: target > off_pos > pos
-
-    return _walked(records, base, hard, soft, last_end, reason, cut, sink)
+    def stop(self, reason: str, code: str, message: str, at: int, *, raw: Any = None,
+             trunc: bool = False) -> None:
+        """Report the ERROR that ends the walk at the record at ``at``; ``trunc``: the
+        record runs past ``hard`` (which may be the header's data start, see WalkResult)."""
+        if trunc and self.data_start_limit:
+            self.cut = True
+        self.reason = reason
+        self.sink.report(code, f"parameter record at byte {at}", message + "; the walk stops here",
+                         raw=raw, chosen="keep records read so far", severity=Severity.ERROR,
+                         error=InvalidParameterError, offset=at)
 
 
 def _walked(records: list[RecordRef], base: int, hard: int, soft: int, last_end: int,
