@@ -20,6 +20,10 @@ from conftest import (
 )
 
 import c3dlazy
+from c3dlazy.errors import Diagnostics
+from c3dlazy.limits import Limits
+from c3dlazy.numbers import INTEL
+from c3dlazy.parameters import walk_records
 
 MODES = ("strict", "lenient")
 
@@ -203,6 +207,23 @@ def test_unreconciled_offset(fmt: str) -> None:
     with lenient as f:
         assert "RECORD_INVALID" in codes(f)
         assert "POINT:A" in keys(f) and "POINT:B" not in keys(f)
+
+
+def test_unreconciled_record_is_kept_and_the_walk_ends_at_its_value() -> None:
+    # the record that stops the walk is kept with its value and description, but the walk's
+    # end (which the data-overlap checks use) is taken at its value bytes: past them nothing
+    # is known to belong to it. Only the Python walk reads this (the compiled one declines).
+    bad = set_offset(int_param("X", 1, 5, desc="x"), 2000) + b"\x03\x01\x01\x02"
+    data = build_c3d([G1, bad])
+    at = data.index(bad)                # X: 2 + 1 (name) + 2 (offset) + 2 (type, 0 dims)
+    walk = walk_records(data[BLOCK:], BLOCK, len(data), len(data), INTEL,
+                        Diagnostics("lenient"), Limits())
+    x = walk.records[-1]
+    assert walk.reason == "unreconciled offset" and x.name == "X" and x.offset == at
+    assert (x.data_offset, x.data_size, x.desc_offset, x.desc_size) == (at + 7, 2, at + 10, 1)
+    assert walk.end == at + 9
+    with c3dlazy.open(data, mode="lenient") as f:
+        assert f["POINT:X"] == 5 and f.parameters["POINT:X"].description == "x"
 
 
 # --------------------------------------------------------------------------- 3.5 desc byte
