@@ -136,10 +136,6 @@ def _printable(name: bytes | memoryview) -> bool:
     return _PRINTABLE(name) is not None
 
 
-def _has_control(name: bytes | memoryview) -> bool:
-    return _CONTROL(name) is not None
-
-
 def walk_records(section: bytes, base: int, hard: int, soft: int, fmt: NumberFormat,
                  sink: Diagnostics, limits: Limits, *, data_start_limit: bool = False,
                  ) -> WalkResult:
