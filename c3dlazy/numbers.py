@@ -194,24 +194,30 @@ def _vax_bits(u: int) -> tuple[int, bool]:
     return (u & 0x80000000) | q, False
 
 
-def _vax_to_ieee_few(raw: bytes | memoryview) -> tuple[np.ndarray, int]:
-    n = len(raw) // 4
-    words = struct.unpack(f"<{2 * n}H", raw)
+def _vax_patterns(buf: bytes | bytearray | memoryview, pos: int, count: int
+                  ) -> tuple[list[int], int]:
+    """IEEE float32 bits of the ``count`` VAX F reals at ``buf[pos:]``, and how many of
+    them are reserved operands (NaN): the one loop of the small-value readers."""
+    words = _few_struct("<", "H", 2 * count).unpack_from(buf, pos)
     bits = []
     n_reserved = 0
-    for i in range(0, 2 * n, 2):
+    for i in range(0, 2 * count, 2):
         b, reserved = _vax_bits(words[i] << 16 | words[i + 1])
         bits.append(b)
         n_reserved += reserved
+    return bits, n_reserved
+
+
+def _vax_to_ieee_few(raw: bytes | memoryview) -> tuple[np.ndarray, int]:
+    bits, n_reserved = _vax_patterns(raw, 0, len(raw) // 4)
     return np.array(bits, dtype=np.uint32).view("<f4"), n_reserved
 
 
 def vax_real(buf: bytes | memoryview, pos: int = 0) -> tuple[float, bool]:
     """The VAX F real at ``buf[pos:pos + 4]`` as a Python float (NaN for a reserved operand),
     and whether it is one: ``float(vax_to_ieee(...)[0][0])`` without arrays."""
-    w0, w1 = struct.unpack_from("<2H", buf, pos)
-    bits, reserved = _vax_bits(w0 << 16 | w1)
-    return struct.unpack("<f", struct.pack("<I", bits))[0], reserved
+    (bits,), reserved = _vax_patterns(buf, pos, 1)
+    return struct.unpack("<f", struct.pack("<I", bits))[0], bool(reserved)
 
 
 def ieee_to_vax(values: np.ndarray) -> np.ndarray:
@@ -305,15 +311,11 @@ class NumberFormat:
         if type_code == 4 and self.vax:
             if n % 4:
                 return None
-            words = _few_struct("<", "H", n // 2).unpack_from(buf, pos)
-            out = []
-            for i in range(0, len(words), 2):
-                bits, reserved = _vax_bits(words[i] << 16 | words[i + 1])
-                if reserved:
-                    return None
-                out.append(bits)
-            as_bits = _few_struct("<", "I", len(out)).pack(*out)
-            return _few_struct("<", "f", len(out)).unpack(as_bits)
+            bits, reserved = _vax_patterns(buf, pos, n // 4)
+            if reserved:
+                return None
+            as_bits = _few_struct("<", "I", len(bits)).pack(*bits)
+            return _few_struct("<", "f", len(bits)).unpack(as_bits)
         size = 1 if type_code == 1 else 2 if type_code == 2 else 4
         if n % size:
             return None
