@@ -20,9 +20,11 @@ positioned read tells a shrunk file by reading short).
 from __future__ import annotations
 
 import contextlib
+import functools
 import io
 import mmap
 import os
+from collections.abc import Callable
 from typing import BinaryIO, Protocol, Union
 
 from .errors import C3DError, LimitExceededError, TruncatedError
@@ -104,6 +106,21 @@ RELEASE_LOOKBACK_BYTES = 4 * 1024 * 1024
 _HAVE_PREAD = hasattr(os, "pread")
 
 
+def _read_full(read: Callable[[int, int], bytes], offset: int, n: int) -> bytes:
+    """``n`` bytes from ``offset`` by ``read(count, at)``, looping over short reads (raw
+    file objects may read short before their end, ``pread`` past 2 GiB); fewer only where
+    the input ends."""
+    parts = []
+    got = 0
+    while got < n:
+        part = read(n - got, offset + got)
+        if not part:
+            break
+        parts.append(part)
+        got += len(part)
+    return parts[0] if len(parts) == 1 else b"".join(parts)
+
+
 class MmapSource:
     """A memory-mapped file (the default for paths).
 
@@ -168,25 +185,18 @@ class MmapSource:
         if self._mv is not None or not _HAVE_PREAD:
             return bytes(self.view(offset, n, what))
         _check_range(offset, n, self._size, what)
-        parts = []
-        got = 0
         try:
-            while got < n:      # a regular file reads short only at its end (or past 2 GiB)
-                part = os.pread(self._fd, n - got, offset + got)
-                if not part:
-                    break
-                parts.append(part)
-                got += len(part)
+            data = _read_full(functools.partial(os.pread, self._fd), offset, n)
         except OSError as exc:
             raise TruncatedError(f"file is no longer readable: {exc}", code="TRUNCATED",
                                  where=self.path) from None
-        if got != n:
+        if len(data) != n:
             # the file shrank since it was opened: the error a view gives
             _check_range(offset, n, self._current_size(), what)
-            raise TruncatedError(f"{what}: the file ended at byte {offset + got}",
-                                 code="TRUNCATED", where=what, offset=offset + got)
+            raise TruncatedError(f"{what}: the file ended at byte {offset + len(data)}",
+                                 code="TRUNCATED", where=what, offset=offset + len(data))
         self.bytes_read += n
-        return parts[0] if len(parts) == 1 else b"".join(parts)
+        return data
 
     def release(self, offset: int, n: int) -> None:
         """Tell the kernel the pages of ``[offset, offset + n)`` are no longer needed.
@@ -280,28 +290,11 @@ class FileSource:
         self._size = current
         _check_range(offset, n, current, what)
         try:
-            if self._fd is not None and hasattr(os, "pread"):
-                chunks = []
-                got = 0
-                while got < n:
-                    part = os.pread(self._fd, n - got, offset + got)
-                    if not part:
-                        break
-                    chunks.append(part)
-                    got += len(part)
-                data = b"".join(chunks)
+            if self._fd is not None and _HAVE_PREAD:
+                data = _read_full(functools.partial(os.pread, self._fd), offset, n)
             else:
-                # raw file objects may return short reads before the end: loop
                 self._file.seek(offset)
-                chunks = []
-                got = 0
-                while got < n:
-                    part = self._file.read(n - got)
-                    if not part:
-                        break
-                    chunks.append(part)
-                    got += len(part)
-                data = b"".join(chunks)
+                data = _read_full(lambda count, _at: self._file.read(count), offset, n)
         except (OSError, ValueError) as exc:
             raise TruncatedError(f"read of {what} failed: {exc}", code="TRUNCATED", where=what,
                                  offset=offset) from None
