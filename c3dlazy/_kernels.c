@@ -304,6 +304,15 @@ static void fourth_words_special(const uint32_t *t, Py_ssize_t m, Py_ssize_t k0,
             one_special(as_float(t[j]), k0 + j, res_scale, res, cam, idx, w4v, r);
 }
 
+/* residuals and cameras of a run's fourth words t[0..m) (points k0..), then its specials */
+static inline void special_scan(const uint32_t *t, Py_ssize_t m, Py_ssize_t k0, float res_scale,
+                                float *res, uint8_t *cam, int64_t *idx, float *w4v,
+                                RealResult *r)
+{
+    if (fourth_words_plain(t, m, res_scale, res ? res + k0 : NULL, cam ? cam + k0 : NULL))
+        fourth_words_special(t, m, k0, res_scale, res, cam, idx, w4v, r);
+}
+
 #if USE_SSE2
 /* one 16-byte point record (x, y, z, w words) as native words of its kind */
 static inline __attribute__((always_inline)) __m128i
@@ -398,9 +407,7 @@ convert_run_simd(const char *pt, Py_ssize_t m, int kind, uint32_t *restrict xyz,
     r->nonfinite |= (uint32_t)_mm_movemask_epi8(nf) != 0;
     if (j < m) {
         rr |= convert_run(pt + 16 * j, m - j, 16, 4, kind, xyz + 3 * j, t + j, &r->nonfinite);
-        if (fourth_words_plain(t + j, m - j, res_scale, res_k ? res_k + j : NULL,
-                               cam_k ? cam_k + j : NULL))
-            fourth_words_special(t + j, m - j, k0 + j, res_scale, res, cam, idx, w4v, r);
+        special_scan(t + j, m - j, k0 + j, res_scale, res, cam, idx, w4v, r);
     }
     return rr;
 }
@@ -420,14 +427,6 @@ static void vax_run_exact(const char *pt, Py_ssize_t m, Py_ssize_t ps, Py_ssize_
         t[j] = w[3];
         r->nonfinite |= exp_all_ones(w[0]) | exp_all_ones(w[1]) | exp_all_ones(w[2]);
     }
-}
-
-/* residuals and cameras of a run's fourth words t[0..m), then its specials */
-static inline void special_scan(const uint32_t *t, Py_ssize_t m, Py_ssize_t k0, float res_scale,
-                                float *res, uint8_t *cam, const PointArgs *a, RealResult *r)
-{
-    if (fourth_words_plain(t, m, res_scale, res ? res + k0 : NULL, cam ? cam + k0 : NULL))
-        fourth_words_special(t, m, k0, res_scale, res, cam, a->idx.buf, a->w4v.buf, r);
 }
 
 static inline __attribute__((always_inline)) void
@@ -459,12 +458,12 @@ real_loop_ws(const PointArgs *a, int kind, float res_scale, const Py_ssize_t ps,
             {
                 rare = convert_run(pt, m, ps, ws, kind, xyz + 3 * k0, t, &r->nonfinite);
                 if (!rare)
-                    special_scan(t, m, k0, res_scale, res, cam, a, r);
+                    special_scan(t, m, k0, res_scale, res, cam, a->idx.buf, a->w4v.buf, r);
             }
             if (rare) {     /* exact VAX words: the run's residuals, cameras and specials again */
                 r->special = before;
                 vax_run_exact(pt, m, ps, ws, xyz + 3 * k0, t, r);
-                special_scan(t, m, k0, res_scale, res, cam, a, r);
+                special_scan(t, m, k0, res_scale, res, cam, a->idx.buf, a->w4v.buf, r);
             }
         }
     }
@@ -900,7 +899,7 @@ static int walk_loop(walk_out *w, const unsigned char *buf, Py_ssize_t base, Py_
             return -1;
         count++;
         *names_ok = *names_ok && name_ok(r + 2, nlen);
-        *last_end = natural_end > data_end ? natural_end : data_end;
+        *last_end = natural_end;                        /* past the description */
         if (off == 0) {
             *reason = "offset 0";
             return 1;
