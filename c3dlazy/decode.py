@@ -43,9 +43,12 @@ class AnalogCalibration:
     unsigned: np.ndarray | None = None   # per channel: integer samples read as uint16
 
 
-def _check_out(out: np.ndarray | None, shape: tuple[int, ...], dtype: type) -> np.ndarray | None:
-    if out is not None and (out.shape != shape or out.dtype != np.dtype(dtype)
-                            or not out.flags.c_contiguous or not out.flags.writeable):
+def _out_or_new(out: np.ndarray | None, shape: tuple[int, ...], dtype: type) -> np.ndarray:
+    """The caller's ``out`` array, checked, or a new one."""
+    if out is None:
+        return np.empty(shape, dtype)
+    if (out.shape != shape or out.dtype != np.dtype(dtype)
+            or not out.flags.c_contiguous or not out.flags.writeable):
         raise ValueError(f"out must be a writeable C-contiguous {np.dtype(dtype)} array of "
                          f"shape {shape}, not {out.dtype} {out.shape}")
     return out
@@ -58,19 +61,9 @@ def _point_outputs(n: int, p: int, want: tuple[bool, bool, bool],
     (checked) or new ones, None where not wanted."""
     want_xyz, want_res, want_cam = want
     o_xyz, o_res, o_cam = out if out is not None else (None, None, None)
-    xyz = None
-    if want_xyz:
-        xyz = _check_out(o_xyz, (n, p, 3), np.float32)
-        if xyz is None:
-            xyz = np.empty((n, p, 3), np.float32)
-    res = cam = None
-    if want_res:
-        res = _check_out(o_res, (n, p), np.float32)
-        res = np.empty((n, p), np.float32) if res is None else res
-    if want_cam:
-        cam = _check_out(o_cam, (n, p), np.uint8)
-        cam = np.empty((n, p), np.uint8) if cam is None else cam
-    return xyz, res, cam
+    return (_out_or_new(o_xyz, (n, p, 3), np.float32) if want_xyz else None,
+            _out_or_new(o_res, (n, p), np.float32) if want_res else None,
+            _out_or_new(o_cam, (n, p), np.uint8) if want_cam else None)
 
 
 class PointDecoder:
@@ -82,11 +75,9 @@ class PointDecoder:
                  ) -> None:
         self.layout = layout
         self.sink = sink
-        #: ``invalid_points="keep"``: flagged points keep their stored coordinates (not
-        #: residuals or cameras); |coordinate| >= SENTINEL and non-finite stay missing
-        self.keep_invalid = keep_invalid
+        #: ``keep_invalid`` (``invalid_points="keep"``): flagged points keep their stored
+        #: coordinates (not residuals or cameras); the block decoder applies it
         self._block = BlockDecoder(layout, sink, keep_invalid)
-        self.scale = self._block.scale
         self._reported: set[str] = set()
 
     def _once(self, code: str, message: str, raw, chosen, severity=Severity.WARN) -> None:
@@ -221,9 +212,7 @@ def decode_analogs(layout: FrameLayout, records: np.ndarray, cal: AnalogCalibrat
     if src.ndim == 2:
         src = src[:, :, None]
     cols = src.shape[2]
-    res = _check_out(out, (n * S, cols), np.float32)
-    if res is None:
-        res = np.empty((n * S, cols), np.float32)
+    res = _out_or_new(out, (n * S, cols), np.float32)
     if not res.size:
         return res
     off = np.atleast_1d(cal.offset[channel_sel]).astype(np.float32)
