@@ -26,7 +26,7 @@ from .errors import (
 from .header import BLOCK, Header
 from .limits import Limits
 from .numbers import FORMATS, NumberFormat
-from .parameters import Parameter, ParameterIndex
+from .parameters import Parameter, ParameterIndex, WalkResult
 from .unsigned import UnsignedEngine
 
 __all__ = ["ROTATION_BYTES", "FrameLayout", "Peek", "TailPlan", "held_text", "padding_frames",
@@ -865,7 +865,7 @@ def rotation_after_frames(index: ParameterIndex, override: bool | None, frames: 
     return None if geo is None else section_after(geo, index.walk, frames, data_end, size)
 
 
-def section_after(geo: tuple[int, int], walk: Any, frames: int, data_end: int,
+def section_after(geo: tuple[int, int], walk: WalkResult, frames: int, data_end: int,
                   size: int | None) -> tuple[int, int] | None:
     """:func:`rotation_after_frames` for a section whose geometry is known (``geo``,
     from :func:`rotation_geometry`); ``walk`` is the parameter walk."""

@@ -24,8 +24,9 @@ from c3dlazy import _accel
 
 def compare(count: int, seed: int) -> int:
     """Decode ``count`` mutants both ways and check them equal (AssertionError if not);
-    returns how many decode points. The kernels are selected again afterwards."""
+    returns how many decode points. The path in use before is selected again afterwards."""
     with_points = 0
+    previous = _accel.kernels() is not None
     try:
         for data, mode in mutants(count, seed):
             _accel.use_kernels(False)
@@ -34,7 +35,7 @@ def compare(count: int, seed: int) -> int:
             assert_same(reference, everything(data, mode))
             with_points += reference[0] != "error" and reference[0][0].size > 0
     finally:
-        _accel.use_kernels(True)
+        _accel.use_kernels(previous)
     return with_points
 
 
