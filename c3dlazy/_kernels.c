@@ -908,12 +908,116 @@ static int walk_loop(walk_out *w, const unsigned char *buf, Py_ssize_t base, Py_
     }
 }
 
+/* The link's look-up table of a section whose names all follow 3.10 (so ASCII: upper case
+ * here is str.upper): {"GROUP:NAME": parameter record} and {group id: group name}, as
+ * ParameterIndex._link would key them. Py_None where that link has something to report or
+ * to merge (a group id or group name twice, a parameter of no group, a key twice): it then
+ * links the records itself, as for a section the compiled walk declined. */
+static Py_ssize_t upper_key(char *out, PyObject *name_raw)
+{
+    const char *p = PyBytes_AS_STRING(name_raw);
+    Py_ssize_t n = PyBytes_GET_SIZE(name_raw);
+    while (n > 0 && p[n - 1] == ' ')
+        n--;
+    for (Py_ssize_t i = 0; i < n; i++)
+        out[i] = (p[i] >= 'a' && p[i] <= 'z') ? (char)(p[i] - 32) : p[i];
+    return n;
+}
+
+static PyObject *link_table(PyObject *records, PyObject *group_kind)
+{
+    PyObject *groups = NULL, *by_key = NULL;
+    PyObject *gname[128] = {NULL};      /* group id 1..127 -> its upper-case name */
+    PyObject *names = PySet_New(NULL);
+    if (names == NULL)
+        return NULL;
+    groups = PyDict_New();
+    by_key = PyDict_New();
+    PyObject *result = NULL;
+    int regular = groups != NULL && by_key != NULL;
+    char key[128 + 1 + 128];
+    const Py_ssize_t n = PyList_GET_SIZE(records);
+    for (Py_ssize_t i = 0; regular && i < n; i++) {        /* the groups first: any order */
+        PyObject *rec = PyList_GET_ITEM(records, i);
+        if (PyTuple_GET_ITEM(rec, 0) != group_kind)
+            continue;
+        const long gid = PyLong_AsLong(PyTuple_GET_ITEM(rec, 3));
+        const Py_ssize_t k = upper_key(key, PyTuple_GET_ITEM(rec, 2));
+        PyObject *name = PyUnicode_FromStringAndSize(key, k);
+        if (name == NULL)
+            goto done;
+        const int seen = PySet_Contains(names, name);
+        if (gid < 1 || gid > 127 || gname[gid] != NULL || seen != 0) {
+            Py_DECREF(name);
+            if (seen < 0)
+                goto done;
+            regular = 0;
+            break;
+        }
+        gname[gid] = name;
+        /* the group's name as Group.name shows it: as stored, trailing blanks dropped */
+        PyObject *shown = PyUnicode_FromStringAndSize(
+            PyBytes_AS_STRING(PyTuple_GET_ITEM(rec, 2)), k);
+        if (shown == NULL)
+            goto done;
+        const int rc = PySet_Add(names, name) < 0 ? -1 :
+            PyDict_SetItem(groups, PyTuple_GET_ITEM(rec, 3), shown);
+        Py_DECREF(shown);
+        if (rc < 0)
+            goto done;
+    }
+    for (Py_ssize_t i = 0; regular && i < n; i++) {
+        PyObject *rec = PyList_GET_ITEM(records, i);
+        if (PyTuple_GET_ITEM(rec, 0) == group_kind)
+            continue;
+        const long gid = PyLong_AsLong(PyTuple_GET_ITEM(rec, 3));
+        if (gid < 1 || gid > 127 || gname[gid] == NULL) {
+            regular = 0;                                    /* an orphan */
+            break;
+        }
+        Py_ssize_t gl;
+        const char *g = PyUnicode_AsUTF8AndSize(gname[gid], &gl);
+        if (g == NULL)
+            goto done;
+        memcpy(key, g, (size_t)gl);
+        key[gl] = ':';
+        const Py_ssize_t k = gl + 1 + upper_key(key + gl + 1, PyTuple_GET_ITEM(rec, 2));
+        PyObject *full = PyUnicode_FromStringAndSize(key, k);
+        if (full == NULL)
+            goto done;
+        const int twice = PyDict_Contains(by_key, full);
+        const int rc = twice == 0 ? PyDict_SetItem(by_key, full, rec) : -1;
+        Py_DECREF(full);
+        if (twice > 0) {
+            regular = 0;                                    /* a duplicate */
+            break;
+        }
+        if (rc < 0)
+            goto done;
+    }
+    if (regular) {
+        result = PyTuple_Pack(2, by_key, groups);
+    } else if (groups != NULL && by_key != NULL) {
+        Py_INCREF(Py_None);
+        result = Py_None;
+    }
+done:
+    for (int i = 0; i < 128; i++)
+        Py_XDECREF(gname[i]);
+    Py_DECREF(names);
+    Py_XDECREF(groups);
+    Py_XDECREF(by_key);
+    return result;
+}
+
 PyDoc_STRVAR(walk_records_doc,
 "walk_records(section, base, hard, big, max_records, max_dims, record, group, parameter)\n"
-"-> (records, reason, last_end, names_ok) or None\n\n"
+"-> (records, reason, last_end, names_ok, links) or None\n\n"
 "The records of a regular parameter section as `record` instances (RecordRef; kinds\n"
-"`group` / `parameter`), the reason the walk stopped, the end of the last record and\n"
-"whether every name follows 3.10; None where parameters.walk_records would report anything.");
+"`group` / `parameter`), the reason the walk stopped, the end of the last record,\n"
+"whether every name follows 3.10 and, when they do and the link has nothing to report,\n"
+"({\"GROUP:NAME\": parameter record}, {group id: group name}) (else None); None where\n"
+"parameters.walk_records would report anything.");
 
 static PyObject *walk_records(PyObject *self, PyObject *args)
 {
@@ -954,7 +1058,12 @@ static PyObject *walk_records(PyObject *self, PyObject *args)
             return NULL;
         Py_RETURN_NONE;
     }
-    return Py_BuildValue("(NsnN)", w.list, reason, last_end, PyBool_FromLong(names_ok));
+    PyObject *links = names_ok ? link_table(w.list, group) : (Py_INCREF(Py_None), Py_None);
+    if (links == NULL) {
+        Py_DECREF(w.list);
+        return NULL;
+    }
+    return Py_BuildValue("(NsnNN)", w.list, reason, last_end, PyBool_FromLong(names_ok), links);
 }
 
 static PyMethodDef methods[] = {

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import re
 import struct
+import threading
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any, NamedTuple, TypeVar
@@ -100,6 +101,9 @@ class WalkResult:
     cut_at_data_start: bool  # the limit came from the header data start and cut a record
     #: every name follows 3.10 (known from the compiled walk; ``None``: not checked yet)
     names_ok: bool | None = None
+    #: the compiled walk's key table of a section the link has nothing to report on:
+    #: ``{"GROUP:NAME": parameter record}``, ``{group id: group name}`` (``None``: link all)
+    links: tuple[dict[str, RecordRef], dict[int, str]] | None = None
 
 
 def _int8(b: int) -> int:
@@ -373,14 +377,15 @@ class _Walk:
 
 
 def _walked(records: list[RecordRef], base: int, hard: int, soft: int, last_end: int,
-            reason: str, cut: bool, sink: Diagnostics, names_ok: bool | None = None
+            reason: str, cut: bool, sink: Diagnostics, names_ok: bool | None = None,
+            links: tuple[dict[str, RecordRef], dict[int, str]] | None = None
             ) -> WalkResult:
     if records and last_end > soft:
         sink.report("PARAM_BLOCK_COUNT_SHORT", "parameter section byte 2",
                     f"records extend to byte {last_end}, past the {max(0, soft - base) // BLOCK} "
                     f"declared blocks (ending at byte {soft})", raw=(soft - base) // BLOCK,
                     chosen=f"walked to byte {last_end}", severity=Severity.INFO, offset=base + 2)
-    return WalkResult(records, base + 4, hard, soft, last_end, reason, cut, names_ok)
+    return WalkResult(records, base + 4, hard, soft, last_end, reason, cut, names_ok, links)
 
 
 def _walk_regular(buf: bytes, base: int, hard: int, soft: int, fmt: NumberFormat,
@@ -395,8 +400,8 @@ def _walk_regular(buf: bytes, base: int, hard: int, soft: int, fmt: NumberFormat
                                  RecordRef, "group", "parameter")
     if found is None:
         return None
-    records, reason, last_end, names_ok = found
-    return _walked(records, base, hard, soft, last_end, reason, False, sink, names_ok)
+    records, reason, last_end, names_ok, links = found
+    return _walked(records, base, hard, soft, last_end, reason, False, sink, names_ok, links)
 
 
 def _decode_text(raw: bytes, where: str, sink: Diagnostics | None) -> str:
@@ -724,7 +729,15 @@ _ALIASES_GROUP = {"FORCE_PLATEFORM": "FORCE_PLATFORM", "FORCE_PLATFORMS": "FORCE
 
 
 class ParameterIndex:
-    """All groups and parameters of a file, linked and looked up per the specification."""
+    """All groups and parameters of a file, linked and looked up per the specification.
+
+    A section the compiled walk found regular, whose link has nothing to report (no group
+    id or name twice, no parameter of no group, no key twice, names per 3.10), comes with
+    the link's key table (:attr:`WalkResult.links`): an exact ``GROUP:NAME`` look-up then
+    makes only the :class:`Parameter` it returns, and the first use of anything else (groups,
+    the look-up rules, iteration, duplicates) links the rest, keeping the Parameters made so
+    far. The layout asks for a dozen keys at every open; a file holds hundreds.
+    """
 
     def __init__(self, walk: WalkResult, section: bytes, base: int, fmt: NumberFormat,
                  sink: Diagnostics, limits: Limits) -> None:
@@ -734,11 +747,55 @@ class ParameterIndex:
         self.fmt = fmt
         self.sink = sink
         self.limits = limits
-        self._groups: dict[str, Group] = {}
-        self._params: dict[str, Parameter] = {}
-        self.duplicates: list[Parameter] = []
+        self._group_table: dict[str, Group] = {}
+        self._param_table: dict[str, Parameter] = {}
+        self._duplicates: list[Parameter] = []
         self._reported: set[str] = set()
-        self._link()
+        self._pending = walk.links
+        if self._pending is None:
+            self._link()
+        else:
+            self._lock = threading.Lock()   # two threads' first look-ups: one Parameter a key
+
+    @property
+    def _groups(self) -> dict[str, Group]:
+        self._complete()
+        return self._group_table
+
+    @property
+    def _params(self) -> dict[str, Parameter]:
+        self._complete()
+        return self._param_table
+
+    @property
+    def duplicates(self) -> list[Parameter]:
+        """Parameters a later record of the same key replaced (file order)."""
+        self._complete()
+        return self._duplicates
+
+    def _complete(self) -> None:
+        """Link every record, if a regular section's link still waits."""
+        if self._pending is None:
+            return
+        with self._lock:
+            if self._pending is not None:
+                self._link()
+                self._pending = None
+
+    def _made(self, key: str) -> Parameter | None:
+        """The Parameter of an exact key while the link waits (made once, kept by the link)."""
+        pending = self._pending
+        if pending is None:
+            return self._param_table.get(key)
+        by_key, group_names = pending
+        ref = by_key.get(key)
+        if ref is None:
+            return None
+        with self._lock:
+            p = self._param_table.get(key)
+            if p is None:
+                p = self._param_table[key] = Parameter(group_names[ref.group_id], ref, self, key)
+            return p
 
     @classmethod
     def empty(cls, fmt: NumberFormat, sink: Diagnostics, limits: Limits) -> ParameterIndex:
@@ -794,8 +851,8 @@ class ParameterIndex:
                                  chosen=by_id[ref.group_id].name, offset=ref.offset)
                 continue
             key = name.upper()
-            if key in self._groups:
-                grp = self._groups[key]
+            if key in self._group_table:
+                grp = self._group_table[key]
                 grp.ids.append(ref.group_id)
                 self.sink.report("DUPLICATE_GROUP", name,
                                  f"group name {name!r} used by ids {grp.ids}; their parameters "
@@ -803,14 +860,14 @@ class ParameterIndex:
                                  chosen=grp.id, offset=ref.offset)
             else:
                 grp = Group(name, ref.group_id, ref.locked, ref, self)
-                self._groups[key] = grp
+                self._group_table[key] = grp
             by_id[ref.group_id] = grp
         return by_id
 
     def _orphan_group(self, ref: RecordRef) -> Group:
         synth = f"__GROUP_{ref.group_id}__"
         grp = Group(synth, ref.group_id, False, None, self, synthetic=True)
-        self._groups[synth] = grp
+        self._group_table[synth] = grp
         self.sink.report("ORPHAN_PARAM", f"group id {ref.group_id}",
                          f"parameters use group id {ref.group_id}, which no group record "
                          f"defines; kept in {synth}", raw=ref.group_id, chosen=synth,
@@ -820,7 +877,10 @@ class ParameterIndex:
     def _link_params(self, params: list[RecordRef], by_id: dict[int, Group],
                      gkeys: dict[int, str]) -> None:
         # per parameter only dict look-ups and one key string: this runs for every record
-        all_params = self._params
+        made = None
+        if self._pending is not None:     # kept, the table rebuilt in file order
+            made, self._param_table = self._param_table, {}
+        all_params = self._param_table
         for ref in params:
             gid = ref.group_id
             grp = by_id.get(gid)
@@ -829,7 +889,9 @@ class ParameterIndex:
                 gkeys[gid] = grp.key
             pkey = ref.name_raw.decode("latin-1").rstrip(" ").upper()     # ref.key, inlined
             full = f"{gkeys[gid]}:{pkey}"
-            p = Parameter(grp.name, ref, self, full)
+            p = made.get(full) if made else None       # a look-up made it before the link
+            if p is None:
+                p = Parameter(grp.name, ref, self, full)
             members = grp.parameters
             if pkey in members:
                 self._duplicate(members[pkey], p)
@@ -837,7 +899,7 @@ class ParameterIndex:
             all_params[full] = p
 
     def _duplicate(self, old: Parameter, p: Parameter) -> None:
-        self.duplicates.append(old)
+        self._duplicates.append(old)
         self.sink.report("DUPLICATE_PARAM", p.key,
                          f"{p.key} appears again at byte {p.offset}; the last one wins "
                          f"(earlier at byte {old.offset} kept in .duplicates)",
@@ -933,7 +995,9 @@ class ParameterIndex:
         """Like :meth:`get` with aliases, but ``None`` when absent (used by the layout)."""
         # get()'s steps without its exception for a miss (the layout asks for a dozen
         # names, several absent in most files)
-        exact = self._params.get(key)
+        exact = self._param_table.get(key)
+        if exact is None and self._pending is not None:
+            exact = self._made(key)
         if exact is not None and key.count(":") == 1:
             # ``GROUP:NAME`` as linked: with one colon only that group and name give this
             # key, and an exact name always wins over aliases and six-character matches

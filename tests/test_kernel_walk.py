@@ -48,6 +48,25 @@ def _section(data: bytes) -> tuple | None:
     return data[base:hard], base, hard, soft, _FORMATS.get(data[base + 3], INTEL)
 
 
+def _check_links(result: WalkResult, section: bytes, base: int, fmt) -> None:
+    """The compiled walk's key table is the one the link builds from these records, given
+    exactly when that link has nothing to report (and names follow 3.10)."""
+    sink = Diagnostics("lenient", 1000)
+    eager = ParameterIndex(dataclasses.replace(result, links=None), section, base, fmt, sink,
+                           DEFAULT)
+    if result.links is None:
+        # the compiled walk read the section and saw a name twice or a parameter of no
+        # group: the link reports it (the Python walk leaves names_ok and links unset)
+        assert not result.names_ok or list(sink)
+        return
+    assert result.names_ok and not list(sink), [d.code for d in sink]
+    by_key, groups = result.links
+    assert by_key == {k: p.record for k, p in eager._params.items()}
+    assert list(by_key) == list(eager._params)      # file order, as the link keys them
+    assert groups == {g.id: g.name for g in eager._groups.values()}
+    assert all(type(k) is str for k in by_key) and all(type(k) is int for k in groups)
+
+
 def _walk(args: tuple, kernels: bool, limits: Limits = DEFAULT) -> list:
     """The walk's result and diagnostics in both modes, with or without the kernels."""
     section, base, hard, soft, fmt = args
@@ -66,7 +85,8 @@ def _walk(args: tuple, kernels: bool, limits: Limits = DEFAULT) -> list:
                 # to the link: the same verdict, or none
                 every = all(_NAME_OK(r.name_raw.rstrip(b" ")) for r in result.records)
                 assert result.names_ok in (None, every)
-                result = dataclasses.replace(result, names_ok=None)
+                _check_links(result, section, base, fmt)
+                result = dataclasses.replace(result, names_ok=None, links=None)
             out.append((result, [(d.code, d.severity, d.where, d.message, d.raw, d.chosen)
                                  for d in sink]))
     finally:
@@ -222,3 +242,32 @@ def test_names_are_checked_by_3_10_the_same(name):
     assert reports[0] == reports[1]
     follows = _NAME_OK(raw.rstrip(b" ")) is not None
     assert any(code == "NAME_CHARSET" for code, _ in reports[0]) == (not follows)
+
+
+def _links(records: bytes) -> tuple | None:
+    section, base, hard, _, _ = args = _one(records)
+    assert not _declines(args)
+    _same(args)                 # checks the table against the link (_check_links)
+    return _accel.kernels().walk_records(section, base, hard, False, 10 ** 6, 255, RecordRef,
+                                         "group", "parameter")[4]
+
+
+def test_link_table_keys_as_the_link_does():
+    """Upper case, trailing blanks dropped, the parameter's group by id wherever the group
+    record stands (here after its parameters)."""
+    records = seeds.param("used  ", 2, 2, (), seeds.i16(3)) + \
+        seeds.group("Point ", 2, b"points") + seeds.param("Rate", 2, 4, (), seeds.real(50.0))
+    by_key, groups = _links(records)
+    assert list(by_key) == ["POINT:USED", "POINT:RATE"]
+    assert by_key["POINT:USED"].name_raw == b"used  " and groups == {2: "Point"}
+
+
+@pytest.mark.parametrize(("what", "records"), [
+    ("group id twice", GOOD + seeds.group("OTHER", 1, b"")),
+    ("group name twice", GOOD + seeds.group("point", 2, b"")),
+    ("parameter of no group", GOOD + seeds.param("LOST", 3, 2, (), seeds.i16(1))),
+    ("key twice", GOOD + seeds.param("used", 1, 2, (), seeds.i16(4))),
+    ("name outside 3.10", GOOD + seeds.param("1ST", 1, 2, (), seeds.i16(4))),
+])
+def test_no_link_table_where_the_link_reports(what, records):
+    assert _links(records) is None, what
