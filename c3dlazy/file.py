@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any
 
@@ -333,7 +333,7 @@ class C3DFile:
     def _count_from_stream(self, frames: int, source: str = "end of stream") -> None:
         """A stream has ended (open-ended, or truncated in lenient mode): the frames it
         held are the frame count now, as the size would have said for a file."""
-        self.layout = replace(self.layout, frame_count=frames, open_ended=False)
+        self.layout = self.layout._replace(frame_count=frames, open_ended=False)
         self._interp.update(frame_count=frames, frame_count_source=source)
         self._cache.clear()
 

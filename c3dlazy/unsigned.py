@@ -12,7 +12,7 @@ unsigned, ``unsigned=False`` never reinterprets, ``None`` detects.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -31,9 +31,9 @@ UNSIGNED_FIELDS = frozenset({
 })
 
 
-@dataclass(frozen=True, slots=True)
-class Evidence:
-    """One signed/unsigned decision: the field, its raw pattern, both readings and the rule."""
+class Evidence(NamedTuple):
+    """One signed/unsigned decision: the field, its raw pattern, both readings and the rule
+    (an immutable record)."""
 
     field: str
     raw: int

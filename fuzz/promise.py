@@ -30,7 +30,6 @@ this does not hold; otherwise it returns one :class:`Outcome` per
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import hashlib
 import io
 import os
@@ -324,8 +323,8 @@ class _Pass:
 
 def _header(f, p: _Pass) -> None:
     h = f.header
-    for fld in dataclasses.fields(h):
-        v = getattr(h, fld.name)
+    for name in h._fields:
+        v = getattr(h, name)
         if isinstance(v, float):
             float(v)
     for ev in h.events:
