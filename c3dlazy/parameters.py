@@ -755,7 +755,7 @@ class ParameterIndex:
         if self._pending is None:
             self._link()
         else:
-            self._lock = threading.Lock()   # two threads' first look-ups: one Parameter a key
+            self._lock = threading.Lock()   # one link, if two threads need it at once
 
     @property
     def _groups(self) -> dict[str, Group]:
@@ -791,11 +791,9 @@ class ParameterIndex:
         ref = by_key.get(key)
         if ref is None:
             return None
-        with self._lock:
-            p = self._param_table.get(key)
-            if p is None:
-                p = self._param_table[key] = Parameter(group_names[ref.group_id], ref, self, key)
-            return p
+        # setdefault, one atomic step: of two threads' Parameters (or a link's) one is kept
+        return self._param_table.setdefault(
+            key, Parameter(group_names[ref.group_id], ref, self, key))
 
     @classmethod
     def empty(cls, fmt: NumberFormat, sink: Diagnostics, limits: Limits) -> ParameterIndex:
@@ -877,10 +875,11 @@ class ParameterIndex:
     def _link_params(self, params: list[RecordRef], by_id: dict[int, Group],
                      gkeys: dict[int, str]) -> None:
         # per parameter only dict look-ups and one key string: this runs for every record
-        made = None
-        if self._pending is not None:     # kept, the table rebuilt in file order
-            made, self._param_table = self._param_table, {}
         all_params = self._param_table
+        # a deferred link keeps the Parameters look-ups made (no key is there twice): each
+        # taken with setdefault, as _made takes them, so that a look-up in another thread
+        # meanwhile gets the same one; the table is then put in file order
+        file_order = None if self._pending is None else self._pending[0]
         for ref in params:
             gid = ref.group_id
             grp = by_id.get(gid)
@@ -889,14 +888,18 @@ class ParameterIndex:
                 gkeys[gid] = grp.key
             pkey = ref.name_raw.decode("latin-1").rstrip(" ").upper()     # ref.key, inlined
             full = f"{gkeys[gid]}:{pkey}"
-            p = made.get(full) if made else None       # a look-up made it before the link
-            if p is None:
+            if file_order is not None:
+                p = all_params.get(full) or all_params.setdefault(
+                    full, Parameter(grp.name, ref, self, full))
+            else:
                 p = Parameter(grp.name, ref, self, full)
             members = grp.parameters
             if pkey in members:
                 self._duplicate(members[pkey], p)
             members[pkey] = p
             all_params[full] = p
+        if file_order is not None:
+            self._param_table = {k: all_params[k] for k in file_order}
 
     def _duplicate(self, old: Parameter, p: Parameter) -> None:
         self._duplicates.append(old)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import random
+import sys
 import threading
 
 import pytest
@@ -132,10 +133,19 @@ def test_every_other_use_links_first(use):
 
 
 def test_threads_reach_one_parameter_per_key():
+    before = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)         # threads switch between any two bytecodes
+    try:
+        _threads_reach_one_parameter_per_key()
+    finally:
+        sys.setswitchinterval(before)
+
+
+def _threads_reach_one_parameter_per_key():
     path = next(p for p in corpus_files() if (i := _index(p.read_bytes(), "strict")) is not None
                 and i._pending is not None and len(i.walk.links[0]) > 10)
     data = path.read_bytes()
-    for _ in range(20):
+    for _ in range(50):
         idx = _index(data, "strict")
         keys = list(idx.walk.links[0])
         got: list[list] = []
