@@ -145,7 +145,7 @@ class C3DFile:
         self._cache: dict[str, Any] = {}
         self._reader = FrameReader(source, layout)
         self.invalid_points = invalid_points
-        self._points = PointDecoder(layout, sink, keep_invalid=invalid_points == "keep")
+        self._point_decoder: PointDecoder | None = None     # made by the first point read
         self._flags_checked = False
         self._pass_stats: FlagStats | None = None
         self._calibration: AnalogCalibration | None = None
@@ -351,6 +351,14 @@ class C3DFile:
             return self._reader.records_from_bytes(data, n)
         return self._reader.records(0, n)
 
+    def _points(self) -> PointDecoder:
+        """The point decoder, made by the first point read (an open to look at the
+        parameters needs none)."""
+        if self._point_decoder is None:
+            self._point_decoder = PointDecoder(self.layout, self._sink,
+                                               keep_invalid=self.invalid_points == "keep")
+        return self._point_decoder
+
     def _lazy(self, name: str) -> LazyArray:
         arr = self._cache.get(name)
         if arr is not None:
@@ -358,7 +366,7 @@ class C3DFile:
         lay, F, P = self.layout, self.layout.frame_count, self.layout.point_count
         S, A = lay.analog_samples_per_frame, lay.analog_channel_count
         budget = self.read_cap
-        dec = self._points
+        dec = self._points()
         empty_pts = P == 0
 
         def pts(recs, sel, which, out=None):
@@ -531,7 +539,7 @@ class C3DFile:
         with guard("checking the point flags"):
             for lo in range(0, lay.frame_count, step):
                 hi = min(lay.frame_count, lo + step)
-                decode_points(self._points, self._reader.records(lo, hi),
+                decode_points(self._points(), self._reader.records(lo, hi),
                               want=(False, False, False), stats=stats)
                 if hasattr(self._source, "release"):
                     self._source.release(lay.frame_offset(lo), (hi - lo) * lay.frame_bytes)
@@ -548,7 +556,7 @@ class C3DFile:
         lay = self.layout
         n = len(recs)
         if lay.point_count:
-            xyz, res, cam = decode_points(self._points, recs,
+            xyz, res, cam = decode_points(self._points(), recs,
                                           stats=stats if stats is not None else self._pass_stats)
         else:
             xyz = np.zeros((n, 0, 3), np.float32)

@@ -110,15 +110,18 @@ def _read_full(read: Callable[[int, int], bytes], offset: int, n: int) -> bytes:
     """``n`` bytes from ``offset`` by ``read(count, at)``, looping over short reads (raw
     file objects may read short before their end, ``pread`` past 2 GiB); fewer only where
     the input ends."""
-    parts = []
-    got = 0
+    first = read(n, offset)
+    if len(first) == n or not first:
+        return first            # nearly always: the loop only for a short read
+    parts = [first]
+    got = len(first)
     while got < n:
         part = read(n - got, offset + got)
         if not part:
             break
         parts.append(part)
         got += len(part)
-    return parts[0] if len(parts) == 1 else b"".join(parts)
+    return b"".join(parts)
 
 
 class MmapSource:
