@@ -59,12 +59,14 @@ LIMITS = {
     "select_points": 0.2,     # points[:, [3, 7]] over a whole points read
     "select_analog": 1.0,     # analogs[:, 0] over a whole analogs read (same cache lines)
     # open + close over compare.baseline_open (block 1, the parameter section, one walk of
-    # its records, the numbers the baseline's read uses): 1.3-2.0x measured (README)
-    "open": {"intel-float": 2.6, "intel-int": 2.6, "mips-float": 2.6, "mips-int": 2.6,
-             "dec-float": 2.0, "dec-int": 2.0},
-    # ... and over its walk of the record names alone: 3.1-3.4x (5.2-6.3x before the open
-    # work of the 2026-12-18 evening, 7.8-10.4x before the open profile)
-    "open_names": 4.3,
+    # its records, the numbers the baseline's read uses): 1.1-1.6x measured (README; 1.2-2.0x
+    # before the deferred link)
+    "open": {"intel-float": 2.4, "intel-int": 2.4, "mips-float": 2.4, "mips-int": 2.4,
+             "dec-float": 1.7, "dec-int": 1.7},
+    # ... and over its walk of the record names alone: 2.5-2.8x (3.1-3.4x before the
+    # deferred link, 5.2-6.3x before the open work of 2026-12-18, 7.8-10.4x before the
+    # open profile)
+    "open_names": 4.0,
 }
 TARGETS = {"read_all": {"intel-float": 0.5, "intel-int": 0.5, "mips-float": 0.7, "mips-int": 0.7},
            "window": 1.0, "stream": 0.8, "open": 2.0}
