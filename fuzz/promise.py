@@ -41,7 +41,7 @@ import traceback
 import tracemalloc
 import zlib
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -913,6 +913,8 @@ def _check_params(p, walk, section, base, fmt, sink, limits) -> str:
         idx = p.step("index", lambda: ParameterIndex(w, section, base, fmt, sink, limits))
         if idx is None:
             return next(iter(p.outcome.step_errors.values()))
+        # exact look-ups first: a regular section's link waits for them (ParameterIndex)
+        found = {key: p.step(f"find {key}", lambda key=key: idx.find(key)) for key in _STD_KEYS}
 
         class _F:   # the parts of C3DFile that _parameters() looks at
             parameter_index = idx
@@ -921,8 +923,7 @@ def _check_params(p, walk, section, base, fmt, sink, limits) -> str:
 
         p.size = len(section) + base
         _parameters(_F, p)
-        for key in _STD_KEYS:
-            p.step(f"find {key}", lambda key=key: idx.find(key))
+        _same_link(p, idx, found, w, section, base, fmt, limits)
         p.step("strings POINT:LABELS", lambda: idx.strings("POINT:LABELS"))
         p.step("numbers ANALOG:SCALE", lambda: idx.numbers("ANALOG:SCALE"))
         p.step("numbers ANALOG:OFFSET", lambda: idx.numbers("ANALOG:OFFSET"))
@@ -932,6 +933,23 @@ def _check_params(p, walk, section, base, fmt, sink, limits) -> str:
         exc.source = "params"
         raise
     return "ok" if not p.outcome.step_errors else next(iter(p.outcome.step_errors.values()))
+
+
+def _same_link(p, idx, found, walk, section, base, fmt, limits) -> None:
+    """The deferred link (the compiled walk's key table) is the link made at once: the same
+    keys and records in the same order, and the look-ups made before it are its Parameters."""
+    if walk.links is None:
+        return
+    from c3dlazy.parameters import ParameterIndex
+    eager = ParameterIndex(replace(walk, links=None), section, base, fmt,
+                           Diagnostics("lenient"), limits)
+    got = [(k, q.record) for k, q in idx.parameters.items()]
+    if got != [(k, q.record) for k, q in eager.parameters.items()] or \
+            list(idx.groups) != list(eager.groups) or idx.duplicates or eager.duplicates:
+        raise p.broken("deferred link", "the deferred link differs from the link made at once")
+    for key, q in found.items():
+        if q is not None and q is not idx.parameters[key]:
+            raise p.broken("deferred link", f"find({key!r}) is not the linked Parameter")
 
 
 # -- replay ------------------------------------------------------------------------------
