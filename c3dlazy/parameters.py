@@ -998,8 +998,11 @@ class ParameterIndex:
         """Like :meth:`get` with aliases, but ``None`` when absent (used by the layout)."""
         # get()'s steps without its exception for a miss (the layout asks for a dozen
         # names, several absent in most files)
+        # the link's state before the table: a link another thread completes meanwhile has
+        # filled the table before it ends the state, so a miss here is then _made's to settle
+        pending = self._pending
         exact = self._param_table.get(key)
-        if exact is None and self._pending is not None:
+        if exact is None and pending is not None:
             exact = self._made(key)
         if exact is not None and key.count(":") == 1:
             # ``GROUP:NAME`` as linked: with one colon only that group and name give this

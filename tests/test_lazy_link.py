@@ -166,6 +166,29 @@ def _threads_reach_one_parameter_per_key():
         assert _shape(idx) == _shape(_eager(idx))
 
 
+def test_a_link_completed_between_the_steps_of_a_look_up():
+    """Another thread completes the link just after this look-up missed the table (the
+    interleaving of a CI run, made here at once): the look-up still finds its Parameter."""
+    path = next(p for p in corpus_files() if (i := _index(p.read_bytes(), "strict")) is not None
+                and i._pending is not None)
+    idx = _index(path.read_bytes(), "strict")
+    key = next(k for k in idx.walk.links[0] if k not in idx._param_table)
+    fired = []
+
+    class CompletedMeanwhile(dict):
+        def get(self, k, default=None):
+            hit = super().get(k, default)
+            if hit is None and not fired:
+                fired.append(k)
+                idx._complete()         # what the other thread does at this moment
+            return hit
+
+    idx._param_table = CompletedMeanwhile(idx._param_table)
+    found = idx.find(key)
+    assert fired == [key] and idx._pending is None
+    assert found is not None and found is idx._params[key]
+
+
 def _open_facts(data: bytes, mode: str) -> tuple:
     try:
         with c3dlazy.open(data, mode=mode) as f:
