@@ -43,6 +43,31 @@ def assert_same(a, b) -> None:
     assert diags_a == diags_b                    # the same reports, in the same order
 
 
+def open_facts(data: bytes, mode: str) -> tuple:
+    """What an open decides (layout, interpretation, every diagnostic with its raw and
+    chosen values and offset) and :func:`everything` it decodes to, or its error."""
+    try:
+        with c3dlazy.open(data, mode=mode) as f:
+            opened = (repr(f.layout), repr(f.interpretation),
+                      [(d.code, d.severity, d.where, d.message, d.raw, d.chosen, d.offset)
+                       for d in f.diagnostics])
+    except c3dlazy.C3DError as exc:
+        return ("error", exc.code, str(exc))
+    return opened, everything(data, mode)
+
+
+def assert_same_opens(sources: list[tuple[str, bytes, str]], before: list[tuple]) -> None:
+    """The :func:`open_facts` of ``(name, data, mode)`` now equal ``before`` (taken
+    another way, e.g. before a monkeypatch)."""
+    for (name, data, mode), got in zip(sources, before, strict=True):
+        ref = open_facts(data, mode)
+        if got[0] == "error" or ref[0] == "error":
+            assert got == ref, name
+            continue
+        assert got[0] == ref[0], name
+        assert_same(got[1], ref[1])
+
+
 def mutants(count: int, seed: int) -> Iterator[tuple[bytes, str]]:
     """``count`` mutation chains (1-3 mutations) of the fuzz seeds, with the mode to read
     each in (strict and lenient in turn)."""

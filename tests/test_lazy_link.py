@@ -17,7 +17,7 @@ import threading
 
 import pytest
 from conftest import corpus_files, corpus_id
-from decodecheck import assert_same, everything, mutants
+from decodecheck import assert_same_opens, mutants, open_facts
 
 import c3dlazy
 from c3dlazy import _accel
@@ -189,30 +189,13 @@ def test_a_link_completed_between_the_steps_of_a_look_up():
     assert found is not None and found is idx._params[key]
 
 
-def _open_facts(data: bytes, mode: str) -> tuple:
-    try:
-        with c3dlazy.open(data, mode=mode) as f:
-            opened = (repr(f.layout), repr(f.interpretation),
-                      [(d.code, d.severity, d.where, d.message, d.raw, d.chosen, d.offset)
-                       for d in f.diagnostics])
-    except c3dlazy.C3DError as exc:
-        return ("error", exc.code, str(exc))
-    return opened, everything(data, mode)
-
-
 @pytest.mark.parametrize("part", range(3))
 def test_opens_are_the_same_linked_at_once(part, monkeypatch):
     """Whole opens with the deferred link and with the link made at once: the same layout,
     decisions, diagnostics (in the same order) and data."""
     chosen = SOURCES[part::3][:150]
-    lazy = [_open_facts(data, mode) for _, data, mode in chosen]
+    lazy = [open_facts(data, mode) for _, data, mode in chosen]
     walked = P._walked
     monkeypatch.setattr(P, "_walked", lambda *a, **k: dataclasses.replace(walked(*a, **k),
                                                                           links=None))
-    for (name, data, mode), got in zip(chosen, lazy, strict=True):
-        ref = _open_facts(data, mode)
-        if got[0] == "error" or ref[0] == "error":
-            assert got == ref, name
-            continue
-        assert got[0] == ref[0], name
-        assert_same(got[1], ref[1])
+    assert_same_opens(chosen, lazy)

@@ -17,7 +17,7 @@ import struct
 import numpy as np
 import pytest
 from conftest import corpus_files, corpus_id
-from decodecheck import assert_same, everything, mutants
+from decodecheck import assert_same_opens, mutants, open_facts
 
 import c3dlazy
 from c3dlazy.numbers import DEC, FORMATS
@@ -133,29 +133,12 @@ def test_leading_and_find_agree_with_the_rules(name, data, mode):
                         _same_numbers(fast, ref)), (key, n)
 
 
-def _open_facts(data: bytes, mode: str) -> tuple:
-    try:
-        with c3dlazy.open(data, mode=mode) as f:
-            opened = (repr(f.layout), repr(f.interpretation),
-                      [(d.code, d.severity, d.where, d.message, d.raw, d.chosen)
-                       for d in f.diagnostics])
-    except c3dlazy.C3DError as exc:
-        return ("error", exc.code, str(exc))
-    return opened, everything(data, mode)
-
-
 @pytest.mark.parametrize("part", range(4))
 def test_opens_are_the_same_without_the_shortcuts(part, monkeypatch):
     """Whole opens with the shortcuts and with the reference paths: the same layout, the
     same decisions and diagnostics (raw and chosen values too), the same data."""
     chosen = SOURCES[part::4]
-    fast = [_open_facts(data, mode) for _, data, mode in chosen]
+    fast = [open_facts(data, mode) for _, data, mode in chosen]
     monkeypatch.setattr(Parameter, "leading", _reference_leading)
     monkeypatch.setattr(ParameterIndex, "find", ParameterIndex._find_by_rules)
-    for (name, data, mode), got in zip(chosen, fast, strict=True):
-        ref = _open_facts(data, mode)
-        if got[0] == "error" or ref[0] == "error":
-            assert got == ref, name
-            continue
-        assert got[0] == ref[0], name
-        assert_same(got[1], ref[1])
+    assert_same_opens(chosen, fast)
