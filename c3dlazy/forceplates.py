@@ -128,7 +128,10 @@ class ForcePlatform:
         self._baseline_wanted = baseline
         self._baseline: np.ndarray | None = None
         self._limit = limit
-        self.samples = int(analogs.shape[0])
+        # no analog channel, no sample: the analog time axis of a file without channels
+        # (frames x S, S up to 65535 from a header word) is backed by no byte, and arrays of
+        # (samples, 3) float64 would declare 24 bytes a sample of nothing
+        self.samples = int(analogs.shape[0]) if analogs.shape[1] else 0
         self.samples_per_frame = max(1, samples_per_frame)
 
     # the lazy outputs ------------------------------------------------------------------

@@ -556,3 +556,20 @@ def test_from_channels_of_a_streamed_chunk() -> None:
                 np.testing.assert_array_equal(v, want[k][rows])
         with pytest.raises(ValueError):
             fp.from_channels(np.zeros((3, 2)))
+
+
+def test_no_analog_channel_no_plate_sample():
+    """A file without analog channels whose header says 256 samples a frame (found by the
+    full fuzz target, fuzz/regressions/plate-samples-without-channels.bin): its plates have
+    no sample, not frames x 256 of (n, 3) float64 backed by no byte."""
+    from pathlib import Path
+    data = (Path(__file__).resolve().parent.parent / "fuzz" / "regressions" /
+            "plate-samples-without-channels.bin").read_bytes()
+    with c3dlazy.open(data, mode="lenient") as f:
+        assert f.analog_channel_count == 0 and f.analog_samples_per_frame == 256
+        assert f.analogs.shape == (f.frame_count * 256, 0)
+        plates = f.force_platforms
+        assert len(plates) == 2
+        for fp in plates:
+            assert not fp.usable and fp.samples == 0
+            assert fp.forces.shape == (0, 3) and fp.raw.shape == (0, 0)
