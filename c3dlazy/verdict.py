@@ -16,10 +16,10 @@ Validation record (``validate``)::
     analog_channels
     diagnostics    [{code, severity, where, offset, message}]
     error          {code, message, offset} or null
+    seconds        wall time of open + full decode
 
 ``offset`` is the byte offset in the input a report or refusal is about (null when it is
 about no one place: a count that disagrees, a worker out of time).
-    seconds        wall time of open + full decode
 
 Info record (``info_record``) also lists ``events`` ([``Event.as_dict()``]) and
 ``force_platforms`` ([{index, type, usable, diagnostic, channels (1-based), corners,
