@@ -167,10 +167,8 @@ def _count(index: ParameterIndex, key: str, engine: UnsignedEngine, sink: Diagno
                         error=InvalidParameterError)
             return None, p
         return int(fv), p
-    n = int(v)
-    if n < 0:       # the 7.2 rule (a non-negative reading is the value either way)
-        n = engine.count(p.key if word == 0 else f"{p.key}[{word}]", n,
-                         bits=8 if p.type_code == 1 else 16)
+    bits = 8 if p.type_code == 1 else 16
+    n = engine.count(p.key if word == 0 else f"{p.key}[{word}]", int(v), bits=bits)
     if n < 0:      # only with unsigned=False: a negative count cannot be used
         sink.report("PARAM_VALUE_INVALID", p.key, f"{p.key} = {n} is negative (unsigned=False)",
                     raw=n, chosen="ignored")
@@ -338,13 +336,10 @@ def _trial_range(c: _Ctx) -> tuple[int, int] | None:
             lo, hi = int(w[0]), int(w[1])
         else:
             bits = 8 if p.type_code == 1 else 16
-            lo, hi = int(head[0]), int(head[1])
-            if lo < 0:      # the 7.2 rule (a non-negative reading is the value either way)
-                lo = c.engine.count(f"{p.key}[0]", lo, bits=bits,
-                                    rule="TRIAL words are defined unsigned")
-            if hi < 0:
-                hi = c.engine.count(f"{p.key}[1]", hi, bits=bits,
-                                    rule="TRIAL words are defined unsigned")
+            lo = c.engine.count(f"{p.key}[0]", int(head[0]), bits=bits,
+                                rule="TRIAL words are defined unsigned")
+            hi = c.engine.count(f"{p.key}[1]", int(head[1]), bits=bits,
+                                rule="TRIAL words are defined unsigned")
         if lo < 0 or hi < 0:       # unsigned=False
             return None
         out.append(lo + 65536 * hi)
