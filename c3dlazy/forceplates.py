@@ -110,7 +110,8 @@ class ForcePlatform:
     """One plate of ``FORCE_PLATFORM``; see the module docstring for the conventions."""
 
     def __init__(self, index: int, type_: int | None, analogs: Any, *, baseline: bool,
-                 rate: float, units: str, limit: int, samples_per_frame: int) -> None:
+                 rate: float, units: str, limit: int, samples_per_frame: int,
+                 samples: int) -> None:
         self.index = index
         self.type = type_
         self.channels: tuple[int, ...] = ()
@@ -128,10 +129,8 @@ class ForcePlatform:
         self._baseline_wanted = baseline
         self._baseline: np.ndarray | None = None
         self._limit = limit
-        # no analog channel, no sample: the analog time axis of a file without channels
-        # (frames x S, S up to 65535 from a header word) is backed by no byte, and arrays of
-        # (samples, 3) float64 would declare 24 bytes a sample of nothing
-        self.samples = int(analogs.shape[0]) if analogs.shape[1] else 0
+        #: the analog samples of the file (its ``analog_times``: none without a channel)
+        self.samples = samples
         self.samples_per_frame = max(1, samples_per_frame)
 
     # the lazy outputs ------------------------------------------------------------------
@@ -336,7 +335,8 @@ class _Builder:
         t = int(types.reshape(-1)[p]) if types is not None and types.size > p else None
         fp = ForcePlatform(p, t, f.analogs, baseline=self.baseline, rate=f.analog_rate,
                            units=f.point_units, limit=f.read_cap,
-                           samples_per_frame=f.analog_samples_per_frame)
+                           samples_per_frame=f.analog_samples_per_frame,
+                           samples=len(f.analog_times))
         fp.zero = self.zero()
         if t is None:
             return self.fail(fp, "FP_PARAM_MISSING", f"no TYPE entry for plate {p + 1}")
