@@ -7,10 +7,12 @@
 * one large upload (``--mb`` MB written with ``c3dlazy.Writer``): MB/s of
   ``POST /v1/validate`` and of ``POST /v1/captures`` against in-process ``PushReader``
   fed the same bytes in 1 MiB pieces (and 64 KiB pieces, the figure of
-  bench_server.py), and of ``POST /v1/captures`` against in-process ``Store.put`` of
-  the file (the same parse, hash, write and fsync: the disk's part is in both); the
-  client streams the file with ``socket.sendfile`` (the body's bytes cost the client no
-  Python work);
+  bench_server.py), each a memoryview of the bytes in memory (the parse alone: a
+  ``bytes`` slice per piece would add a copy, and page faults whose cost depends on the
+  process's allocation history, 800-1700 MB/s for the same parse here), and of
+  ``POST /v1/captures`` against in-process ``Store.put`` of the file (the same parse,
+  hash, write and fsync: the disk's part is in both); the client streams the file with
+  ``socket.sendfile`` (the body's bytes cost the client no Python work);
 * the frames window: latency of ``GET /v1/captures/{id}/frames?start=&stop=`` (NPZ)
   against ``f.points[a:b]`` (+ residuals and analogs) on the mapped local file.
 
@@ -88,12 +90,22 @@ def service_rate(url: str, path: str, files: list[bytes], clients: int, status: 
 
 
 def push_rate(data: bytes, piece: int) -> float:
+    view = memoryview(data)
     start = time.perf_counter()
     r = c3dlazy.PushReader(mode="lenient", size=len(data))
     for i in range(0, len(data), piece):
-        r.feed(data[i:i + piece])
+        r.feed(view[i:i + piece])
     r.close()
     return len(data) / MiB / (time.perf_counter() - start)
+
+
+def event_loop() -> str:
+    """The loop uvicorn's ``loop="auto"`` picks here (uvloop when installed)."""
+    try:
+        import uvloop  # noqa: F401
+    except ImportError:
+        return "asyncio"
+    return "uvloop"
 
 
 def large_put(big: Path, root: Path) -> float:
@@ -169,6 +181,7 @@ def main(argv: list[str] | None = None) -> int:
         write_large(big, args.mb)
         data = big.read_bytes()
         size = len(data) / MiB
+        push_rate(data, MiB)                     # warm-up: first-touch costs out of round 1
         for r in range(args.rounds):
             files = small_files(args.small, seed=r)
             rows["put"].append(in_process_put(files, work / f"inproc{r}"))
@@ -209,7 +222,8 @@ def main(argv: list[str] | None = None) -> int:
               f"ratio to Store.put {m['post'] / m['put']:.2f}, to /v1/validate "
               f"{m['post'] / m['validate']:.2f}")
         print(f"  POST /v1/validate                     : {m['validate']:8.1f} uploads/s")
-        print(f"large upload: {size:.0f} MB (sendfile client)")
+        print(f"large upload: {size:.0f} MB (sendfile client; server event loop: "
+              f"{event_loop()})")
         print(f"  in-process PushReader, 1 MiB pieces   : {m['push1m']:8.1f} MB/s")
         print(f"  in-process PushReader, 64 KiB pieces  : {m['push64k']:8.1f} MB/s")
         print(f"  in-process Store.put (file, fsync)    : {m['big_put']:8.1f} MB/s")

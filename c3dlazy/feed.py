@@ -21,12 +21,15 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from .calibration import SAMPLE_BYTES
 from .decode import FlagStats
 from .errors import Severity, TruncatedError
 from .feed_end import InputEnd
 from .header import BLOCK
 from .layout import held_text, padding_frames, report_size_count
+from .pending import PendingBytes
 
 __all__ = ["FrameFeed", "chunk_frames"]
 
@@ -64,8 +67,8 @@ class FrameFeed(InputEnd):
                                min(capture.limits.max_chunk_bytes, capture.read_cap))
         self._at = start            # input offset of the next byte pushed
         self._lo = 0                # next frame to hand out
-        self._pend = bytearray()    # frame bytes from frame _lo on, not yet handed out
-        self._ppos = 0              # bytes of _pend already handed out
+        # frame bytes from frame _lo on, not yet handed out
+        self._pend = PendingBytes(self._k * self._fb + 2 * BLOCK)
         self._mv = memoryview(b"")  # the rest of the piece being pushed
         # the block padding after the last declared frame (and after a rotation section
         # that follows the frames) and the non-zero bytes seen in each, as they pass
@@ -127,7 +130,7 @@ class FrameFeed(InputEnd):
         return mv[lo:] if self._settle_padding else mv[lo:hi]
 
     def _have(self) -> int:
-        return len(self._pend) - self._ppos + len(self._mv)
+        return len(self._pend) + len(self._mv)
 
     def _certain(self, have: int | None = None) -> int:
         """Whole frames that may be handed out now (none that could still turn out to be
@@ -143,32 +146,18 @@ class FrameFeed(InputEnd):
                 return whole       # every declared frame is here: no truncation, no padding
         return min(whole, max(0, have - BLOCK) // self._fb)
 
-    def _take(self, n: int) -> bytes | bytearray:
-        """The next ``n`` pending bytes, from the buffered rest first, then the piece."""
-        buffered = len(self._pend) - self._ppos
-        if buffered == 0:
-            out: bytes | bytearray = bytes(self._mv[:n])
-            self._mv = self._mv[n:]
-        elif self._ppos == 0 and buffered == n:
-            out, self._pend = self._pend, bytearray()
-        elif buffered >= n:
-            out = self._pend[self._ppos:self._ppos + n]
-            self._ppos += n
-        else:   # the buffered rest grows into the chunk: only the piece's part is copied
-            out = self._pend
-            if self._ppos:
-                del out[:self._ppos]
-            out += self._mv[:n - buffered]
-            self._mv = self._mv[n - buffered:]
-            self._pend, self._ppos = bytearray(), 0
-        return out
+    def _take(self, n: int) -> np.ndarray:
+        """The next ``n`` pending bytes, from the buffered rest first, then the piece (each
+        byte copied once, into the pending buffer)."""
+        short = n - len(self._pend)
+        if short > 0:
+            self._pend.extend(self._mv[:short])
+            self._mv = self._mv[short:]
+        return self._pend.take(n)
 
     def _keep_rest(self) -> None:
-        if self._ppos:
-            del self._pend[:self._ppos]
-            self._ppos = 0
         if len(self._mv):
-            self._pend += self._mv
+            self._pend.extend(self._mv)
         self._mv = memoryview(b"")
 
     def absorb(self, data: bytes | bytearray | memoryview) -> bool:
@@ -189,9 +178,9 @@ class FrameFeed(InputEnd):
         if not self._fb or self._at < self._d or (end is not None and self._at + n > end):
             return False
         due = self._sample if self._sample and not self._codec.calibrated else self._k
-        if self._certain(len(self._pend) - self._ppos + n) >= due:
+        if self._certain(len(self._pend) + n) >= due:
             return False
-        self._pend += data
+        self._pend.extend(data)
         self._at += n
         return True
 
@@ -226,7 +215,7 @@ class FrameFeed(InputEnd):
         recs = None
         if n:
             self._keep_rest()
-            recs = self._codec.records(bytes(self._pend[:n * self._fb]), n)
+            recs = self._codec.records(self._pend.head(n * self._fb), n)
         self._codec.calibrate_from(recs)
 
     def _emit(self, n: int):
@@ -259,7 +248,7 @@ class FrameFeed(InputEnd):
         total = self._lo + whole
         expected = self._declared
         if self._F is None or total < self._F or self._settle_padding:
-            pad = padding_frames(self._pend, self._d + self._lo * self._fb, total, self._fb,
+            pad = padding_frames(self._pend.view(), self._d + self._lo * self._fb, total, self._fb,
                                   self._d) if have else 0
             if pad:
                 self._report_padding(pad, total)
@@ -287,7 +276,7 @@ class FrameFeed(InputEnd):
         elif self._F is not None and total == self._F:
             self._trailing_declared(last_end)
         else:
-            tail = memoryview(self._pend)[self._ppos:]
+            tail = self._pend.view()
             pad_view = tail[:max(0, -(-last_end // BLOCK) * BLOCK - last_end)]
             self._trailing(last_end, len(tail), len(pad_view) - bytes(pad_view).count(0))
             pad_view.release()
@@ -299,7 +288,7 @@ class FrameFeed(InputEnd):
                 total, "end of stream (truncated)" if total != expected
                 else "file size (before the rotation section)" if self._bounded is not None
                 else "file size (block padding)")
-        self._pend = bytearray()
+        self._pend = PendingBytes()
         return out
 
     def _end_of_stream(self) -> None:

@@ -10,7 +10,7 @@ frame state (``_pend``, ``_lo``, ``_F``, ...), declared below; ``_cap`` is the i
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .errors import Severity
 from .layout import (
@@ -22,6 +22,9 @@ from .layout import (
     section_after,
     tail_plan,
 )
+
+if TYPE_CHECKING:
+    from .pending import PendingBytes
 
 __all__ = ["InputEnd"]
 
@@ -38,7 +41,7 @@ class InputEnd:
     _declared: int | None               # the count a TRUNCATED report measures against
     _lo: int                            # next frame to hand out
     _at: int                            # input offset of the next byte
-    _pend: bytearray                    # frame bytes from frame _lo on
+    _pend: PendingBytes                 # frame bytes from frame _lo on
     _settle_padding: bool
     _trailing_where: str
     _pads: tuple[tuple[int, int], ...]  # padding regions after the frames, in input order
@@ -85,7 +88,7 @@ class InputEnd:
             return
         if self._rot_frames is None:
             n = (start - self._d) // self._fb
-            tail = memoryview(self._pend)[:start - self._d - self._lo * self._fb]
+            tail = self._pend.view()[:start - self._d - self._lo * self._fb]
             self._rot_frames = n - padding_frames(tail, self._d + self._lo * self._fb, n,
                                                   self._fb, self._d)
             tail.release()
@@ -123,10 +126,10 @@ class InputEnd:
             self._declared = F       # a count from the size: these are all its frames
         self._pads = tuple((lo, hi) for lo, hi, _ in tail_plan(last_end, rot).pads)
         self._pad_nonzero = [0] * len(self._pads)
-        rest = memoryview(self._pend)[keep:]
+        rest = self._pend.view()[keep:]
         self._tally(rest, last_end)
         rest.release()
-        del self._pend[keep:]
+        self._pend.truncate(keep)
 
     def _tail_pads(self, cap: Any) -> tuple[tuple[int, int], ...]:
         """The padding regions after the declared frames, with a rotation section the

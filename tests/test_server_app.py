@@ -10,6 +10,7 @@ import threading
 import time
 
 import anyio
+import anyio.lowlevel
 import httpx
 import pytest
 
@@ -105,6 +106,37 @@ class RecordingIngest:
         self.finished_on = threading.get_ident()
 
 
+def _produce(feeder: BodyFeeder, body: bytes, sizes, held: list[int] | None = None):
+    """A producer on the loop: ``body`` offered in pieces of the given sizes (cycled),
+    waiting whenever the feeder says hold until it calls ``resume``."""
+    async def go():
+        go_on = anyio.Event()
+
+        def resume():
+            go_on.set()
+        feeder.resume = resume
+        at, k = 0, 0
+        while at < len(body):
+            n = sizes[k % len(sizes)]
+            k += 1
+            hold = feeder.offer(body[at:at + n])
+            at += n
+            if held is not None:
+                held.append(feeder._queued)
+            if hold:
+                await go_on.wait()
+                go_on = anyio.Event()
+            await anyio.lowlevel.checkpoint()
+        feeder.end()
+    return go
+
+
+async def _feed(feeder: BodyFeeder, producer) -> None:
+    async with anyio.create_task_group() as tg:
+        tg.start_soon(producer)
+        await feeder.run()
+
+
 @pytest.mark.parametrize("total", [10_000, 3 * MiB + 17])
 def test_large_bodies_are_sliced_and_decoded_off_the_event_loop(total):
     cfg = ServerConfig(slice_bytes=64 * 1024, inline_bytes=256 * 1024, worker_bytes=300_000,
@@ -112,18 +144,12 @@ def test_large_bodies_are_sliced_and_decoded_off_the_event_loop(total):
     ingest = RecordingIngest()
     feeder = BodyFeeder(Service(cfg), ingest)
     loop_thread: list[int] = []
-    messages = [100_000, 70_000, 1, MiB + 5]          # as a server hands them over
     body = bytes(i % 251 for i in range(total))
 
     async def go():
         loop_thread.append(threading.get_ident())
-        at = 0
-        for size in messages:
-            n = min(size, total - at)
-            await feeder.push(body[at:at + n])
-            at += n
-        await feeder.push(body[at:])
-        await feeder.finish()
+        # pieces as a server hands them over
+        await _feed(feeder, _produce(feeder, body, [100_000, 70_000, 1, MiB + 5]))
 
     anyio.run(go)
     assert ingest.received == body        # in order, nothing lost or repeated
@@ -135,6 +161,7 @@ def test_large_bodies_are_sliced_and_decoded_off_the_event_loop(total):
     if total > cfg.inline_bytes:
         assert any(t != loop_thread[0] for _, _, t in ingest.pieces)
     assert (ingest.finished_on == loop_thread[0]) == (total <= cfg.inline_bytes)
+    assert feeder.ended and feeder.refusal is None and feeder.received == total
 
 
 class SlowIngest(RecordingIngest):
@@ -145,11 +172,11 @@ class SlowIngest(RecordingIngest):
         super().feed(data)
 
 
-def test_a_hop_takes_the_pieces_that_arrive_and_wakes_the_loop_it_holds_back():
+def test_a_hop_takes_the_pieces_that_arrive_and_resumes_the_producer_it_holds_back():
     """One hop lingers for the next piece (``hop_linger``) instead of ending at every empty
-    queue; the loop, held back at ``pending_bytes``, is woken as soon as the queue goes
-    down (not when the hop ends), and the end of the body ends the hop at once. With a
-    linger of 0.2 s, a missed wake or a hop that waits out its linger at the end would
+    queue; the producer, held back at ``pending_bytes``, is resumed as soon as the queue
+    goes down (not when the hop ends), and the end of the body ends the hop at once. With
+    a linger of 0.2 s, a missed resume or a hop that waits out its linger at the end would
     cost 0.2 s each time: the whole body must take well under that many."""
     cfg = ServerConfig(inline_bytes=0, worker_bytes=32 * 1024, pending_bytes=128 * 1024,
                        hop_linger=0.2, workers=1)
@@ -160,20 +187,63 @@ def test_a_hop_takes_the_pieces_that_arrive_and_wakes_the_loop_it_holds_back():
     took: dict[str, float] = {}
 
     async def go():
-        async with feeder.running():
-            t0 = time.monotonic()
-            for at in range(0, len(body), 32 * 1024):
-                await feeder.push(body[at:at + 32 * 1024])
-                queued.append(feeder._queued)
-            t1 = time.monotonic()
-            await feeder.finish()
-            took["body"], took["finish"] = t1 - t0, time.monotonic() - t1
+        t0 = time.monotonic()
+        await _feed(feeder, _produce(feeder, body, [32 * 1024], queued))
+        took["all"] = time.monotonic() - t0
 
     anyio.run(go)
     assert ingest.received == body
     assert max(queued) <= cfg.pending_bytes + 32 * 1024
-    assert took["body"] < 1.5, took         # 64 pieces of 0.5 ms, not 0.2 s per wait (16)
-    assert took["finish"] < 0.15, took      # the end of the body ends the linger
+    assert took["all"] < 1.5, took         # 64 pieces of 0.5 ms, not 0.2 s per wait (16)
+
+
+def test_the_time_outs_are_kept_by_the_consumer_alone():
+    """No piece within the gap time-out: 408 READ_TIMEOUT, what arrived parsed, nothing
+    more taken; a producer that keeps sending within the gap is never cut."""
+    cfg = ServerConfig(inline_bytes=0, read_timeout=5, idle_timeout=0.3)
+    ingest = RecordingIngest()
+    feeder = BodyFeeder(Service(cfg), ingest)
+
+    async def stalls():
+        feeder.offer(b"x" * 1000)
+        await anyio.sleep(1.0)              # past the gap
+        feeder.offer(b"y" * 1000)
+
+    async def go():
+        t0 = time.monotonic()
+        await _feed(feeder, stalls)
+        return time.monotonic() - t0
+
+    took = anyio.run(go)
+    assert feeder.refusal is not None and feeder.refusal.status == 408
+    assert feeder.refusal.code == "READ_TIMEOUT"
+    assert 0.3 <= took < 1.5 and ingest.received == b"x" * 1000
+
+    ingest = RecordingIngest()
+    feeder = BodyFeeder(Service(cfg), ingest)
+    body = b"z" * 20_000
+
+    async def steady():
+        for at in range(0, len(body), 2000):
+            feeder.offer(body[at:at + 2000])
+            await anyio.sleep(0.1)          # 1 s in all, each gap well within 0.3 s
+        feeder.end()
+
+    anyio.run(_feed, feeder, steady)
+    assert feeder.refusal is None and ingest.received == body
+
+
+def test_a_body_past_the_upload_limit_is_refused_and_no_more_is_taken():
+    cfg = ServerConfig(max_upload=MiB, inline_bytes=0)
+    ingest = RecordingIngest()
+    feeder = BodyFeeder(Service(cfg), ingest)
+    holds = [feeder.offer(b"a" * (512 * 1024)), feeder.offer(b"b" * (600 * 1024)),
+             feeder.offer(b"c" * 10)]
+    anyio.run(feeder.run)
+    assert holds == [False, True, True]     # refused: the producer holds for good
+    assert feeder.refusal is not None and feeder.refusal.code == "UPLOAD_TOO_LARGE"
+    assert set(ingest.received) <= {ord("a")}      # nothing past the limit is parsed
+    assert feeder.received == 512 * 1024 + 600 * 1024 + 10
 
 
 # ----------------------------------------------------------------------- early stops
@@ -182,7 +252,9 @@ def test_decode_budget_ends_the_upload_with_time_limit():
     p = max(corpus_files(), key=lambda q: q.stat().st_size)
     data = p.read_bytes()
     chunks = [data[i:i + 65536] for i in range(0, len(data), 65536)]
-    r, log = run_app(ServerConfig(max_seconds=1e-9, inline_bytes=0), chunks)
+    # at most pending_bytes are received ahead of the parse: far less than the file
+    r, log = run_app(ServerConfig(max_seconds=1e-9, inline_bytes=0,
+                                  pending_bytes=256 * 1024), chunks)
     assert r.status_code == 200
     rec = r.json()
     assert rec["verdict"] == "invalid" and rec["error"]["code"] == "TIME_LIMIT"

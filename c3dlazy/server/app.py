@@ -27,7 +27,6 @@ import signal
 import sys
 import threading
 import time
-from collections import deque
 from collections.abc import AsyncIterator, Callable
 from typing import Any
 
@@ -42,6 +41,7 @@ from starlette.routing import Route
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from .. import __version__, verdict
+from .body import BodyFeeder
 from .config import ServerConfig
 from .ingest import Ingest
 from .openapi import Endpoint, Param, Reply, document, ref, refusal
@@ -98,146 +98,6 @@ class Service:
             t0 = time.monotonic()
             await anyio.sleep(_LAG_TICK)
             self.max_loop_lag = max(self.max_loop_lag, time.monotonic() - t0 - _LAG_TICK)
-
-
-class BodyFeeder:
-    """Moves one request's body into its :class:`Ingest`, never holding the loop long.
-
-    The first ``inline_bytes`` are parsed on the event loop in slices of at most
-    ``slice_bytes`` (a tiny or junk upload pays no thread hop). The rest is queued as it
-    arrives and parsed on the worker pool in pieces of at most ``worker_bytes``, up to
-    ``hop_bytes`` per thread hop. Inside :meth:`running` the hops run beside the loop,
-    which keeps receiving the next messages meanwhile (at most ``pending_bytes`` queued:
-    then it waits); outside it, :meth:`push` waits for its hop.
-    """
-
-    def __init__(self, svc: Service, ingest: Ingest) -> None:
-        self.svc = svc
-        self.ingest = ingest
-        self.offered = 0                  # bytes handed to push() so far
-        self._queue: deque[memoryview] = deque()
-        self._queued = 0
-        self._draining = False
-        self._closed = False
-        self._guard = threading.Lock()
-        self._arrived = threading.Condition(self._guard)   # a hop waiting for the next piece
-        self._ended = False               # the body has ended: a hop waits for no more
-        self._loop_waits = False          # the loop waits for the queue to go down
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._tg: anyio.abc.TaskGroup | None = None
-        self._changed = anyio.Event()
-
-    def __repr__(self) -> str:
-        return f"<BodyFeeder for {self.ingest!r}: {self._queued} bytes queued>"
-
-    @contextlib.asynccontextmanager
-    async def running(self) -> AsyncIterator[BodyFeeder]:
-        """Parse queued bytes on the worker pool while the loop receives the next ones."""
-        self._loop = asyncio.get_running_loop()
-        async with anyio.create_task_group() as tg:
-            self._tg = tg
-            try:
-                yield self
-            finally:
-                self._tg = None
-                with self._guard:          # a body cut short: drop what is still queued
-                    self._closed = True
-                    self._queue.clear()
-                    self._queued = 0
-                    self._arrived.notify_all()
-
-    async def push(self, body: bytes) -> None:
-        """Take the next body message."""
-        cfg, ingest = self.svc.config, self.ingest
-        view = memoryview(body)
-        while len(view) and not ingest.done and not self._draining and \
-                self.offered + min(len(view), cfg.slice_bytes) <= cfg.inline_bytes:
-            piece, view = view[:cfg.slice_bytes], view[cfg.slice_bytes:]
-            self.offered += len(piece)
-            ingest.feed(piece)
-        if not len(view) or ingest.done:
-            return
-        self.offered += len(view)
-        with self._guard:
-            self._queue.append(view)
-            self._queued += len(view)
-            start = not self._draining
-            self._draining = True
-            self._arrived.notify()
-        if start:
-            if self._tg is None:
-                await self._drain()
-            else:
-                self._tg.start_soon(self._drain)
-        while self._queued > cfg.pending_bytes and not ingest.done and self._draining:
-            with self._guard:
-                self._loop_waits = self._queued > cfg.pending_bytes
-            await self._wait()
-
-    async def finish(self) -> None:
-        """End of the body: the queue parsed, flush the reader (on the worker pool past
-        ``inline_bytes``)."""
-        with self._guard:
-            self._ended = True
-            self._arrived.notify_all()
-        while self._draining:
-            await self._wait()
-        if self.offered <= self.svc.config.inline_bytes:
-            self.ingest.finish()
-        else:
-            await self._on_worker(self.ingest.finish)
-
-    async def _wait(self) -> None:
-        await self._changed.wait()
-
-    def _wake(self) -> None:
-        self._changed.set()
-        self._changed = anyio.Event()
-
-    async def _drain(self) -> None:
-        try:
-            while await anyio.to_thread.run_sync(self._hop, limiter=self.svc.limiter):
-                self._wake()
-        except BaseException:
-            with self._guard:
-                self._draining = False
-            raise
-        finally:
-            self._wake()
-
-    def _hop(self) -> bool:
-        """Parse up to ``hop_bytes`` of the queue (on a worker); whether more is queued.
-
-        A queue found empty is waited on for ``hop_linger`` seconds first (a fast upload's
-        next piece is on its way: one hop then takes many pieces instead of a hop each).
-        The drain ends (``_draining`` false) under the same lock that finds the queue
-        empty, so a message queued meanwhile starts the next drain."""
-        cfg, ingest = self.svc.config, self.ingest
-        budget = cfg.hop_bytes
-        while budget > 0:
-            with self._guard:
-                if not self._queue and not (ingest.done or self._closed or self._ended):
-                    self._arrived.wait(cfg.hop_linger)
-                if not self._queue or ingest.done or self._closed:
-                    self._draining = False
-                    return False
-                piece = self._queue.popleft()
-                self._queued -= len(piece)
-                if self._loop_waits and self._queued <= cfg.pending_bytes:
-                    self._loop_waits = False
-                    assert self._loop is not None
-                    self._loop.call_soon_threadsafe(self._wake)
-            while len(piece) and not ingest.done:
-                part, piece = piece[:cfg.worker_bytes], piece[cfg.worker_bytes:]
-                ingest.feed(part)
-                budget -= len(part)
-        with self._guard:
-            more = bool(self._queue) and not ingest.done and not self._closed
-            self._draining = more
-            return more
-
-    async def _on_worker(self, call: Callable[..., None], *args: Any) -> None:
-        await anyio.to_thread.run_sync(call, *args, limiter=self.svc.limiter)
 
 
 class EarlyAnswer(JSONResponse):
@@ -314,43 +174,18 @@ async def _read_body(request: Request, ingest: Any, svc: Service,
                      log: dict[str, Any]) -> Response | None:
     """Stream the body into ``ingest`` until it ends or ``ingest`` is settled; a refusal
     when the client is too slow, too big or gone."""
-    async with BodyFeeder(svc, ingest).running() as feeder:
-        return await _receive(request, feeder, svc, log)
-
-
-async def _receive(request: Request, feeder: BodyFeeder, svc: Service,
-                   log: dict[str, Any]) -> Response | None:
-    cfg = svc.config
-    ingest = feeder.ingest
-    waited = 0.0
-    received = 0
-    while not ingest.done:
-        budget = min(cfg.gap_timeout, cfg.read_timeout - waited)
-        message: Message | None = None
-        t0 = time.monotonic()
-        if budget > 0:
-            with anyio.move_on_after(budget):
-                message = await request.receive()
-        waited += time.monotonic() - t0
-        if message is None:
-            return _refusal(408, "READ_TIMEOUT",
-                            f"body not received within {cfg.read_timeout:g} s "
-                            f"(or a gap over {cfg.gap_timeout:g} s) after {received} bytes",
-                            log, cfg, linger=min(1.0, cfg.linger_time))  # a slow client: briefly
-        if message["type"] == "http.disconnect":
-            log["gone"] = True
-            return _refusal(400, "CLIENT_DISCONNECTED",
-                            f"client went away after {received} bytes", log, cfg)
-        body = message.get("body", b"")
-        received += len(body)
-        log["bytes"] = received
-        if received > cfg.max_upload:
-            return _refusal(413, "UPLOAD_TOO_LARGE",
-                            f"body exceeds {cfg.max_upload} bytes", log, cfg)
-        await feeder.push(body)
-        if not message.get("more_body", False):
-            log["complete"] = True
-            await feeder.finish()
+    feeder = BodyFeeder(svc, ingest)
+    await feeder.read(request.scope, request.receive)
+    log["bytes"] = feeder.received
+    if feeder.ended:
+        log["complete"] = True
+    if feeder.gone:
+        log["gone"] = True
+        return _refusal(400, "CLIENT_DISCONNECTED",
+                        f"client went away after {feeder.received} bytes", log, svc.config)
+    cut = feeder.refusal
+    if cut is not None:
+        return _refusal(cut.status, cut.code, cut.message, log, svc.config, linger=cut.linger)
     return None
 
 

@@ -105,6 +105,11 @@ class ServerConfig:
     pending_bytes:
         Body bytes one upload may have received and not yet parsed; then the server
         waits before reading more from its connection.
+    read_bytes:
+        The largest read from the socket while a body streams into its parser (under
+        :func:`~c3dlazy.server.serve`; asyncio's own is 256 KiB): fewer, larger reads
+        leave the parse thread more of the GIL (256 MB: 0.63 of in-process
+        ``PushReader`` at 1 MiB, 0.44 at 256 KiB, ``benchmarks/bench_store.py``).
     chunk_frames:
         Frames per decoded chunk (as ``c3dlazy validate --chunk``).
     retry_after:
@@ -133,9 +138,10 @@ class ServerConfig:
     inline_bytes: int = 16 * 1024
     slice_bytes: int = 16 * 1024
     worker_bytes: int = MiB
-    hop_bytes: int = 4 * MiB
+    hop_bytes: int = 16 * MiB
     hop_linger: float = 0.002
-    pending_bytes: int = MiB
+    pending_bytes: int = 4 * MiB
+    read_bytes: int = MiB
     chunk_frames: int = 4096
     retry_after: int = 1
     linger_bytes: int | None = None
@@ -145,7 +151,7 @@ class ServerConfig:
 
     def __post_init__(self) -> None:
         for name in ("max_upload", "concurrency", "workers", "slice_bytes", "worker_bytes",
-                     "chunk_frames", "hop_bytes", "pending_bytes"):
+                     "chunk_frames", "hop_bytes", "pending_bytes", "read_bytes"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"ServerConfig.{name} must be a positive int, not {value!r}")
