@@ -211,3 +211,74 @@ def test_a_client_gone_mid_body_through_the_tap_frees_the_upload(capture):
     assert status == 200
     assert record_without_timing(json.loads(body)) == _expected(capture)
     assert json.loads(health)["in_flight"] == 0
+
+
+def _httptools():
+    from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
+    return HttpToolsProtocol
+
+
+def test_a_kept_alive_connection_serves_the_next_request_after_a_received_body(capture):
+    """The rest of a Content-Length body is read past the HTTP parser; the connection's
+    next request (after the answer, on the same socket) is parsed afresh."""
+    data = capture.read_bytes()
+    head = f"POST /v1/validate HTTP/1.1\r\nHost: t\r\nContent-Length: {len(data)}\r\n\r\n"
+    with Served(_httptools(), ServerConfig(read_bytes=MiB)) as served, \
+            socket.create_connection((HOST, served.port), timeout=30) as s:
+        answers = []
+        for _ in range(2):
+            s.sendall(head.encode() + data)
+            answers += _answers(s, 1)
+        s.sendall(b"GET /healthz HTTP/1.1\r\nHost: t\r\n\r\n")
+        answers += _answers(s, 1)
+    assert [a[0] for a in answers] == [200, 200, 200]
+    for _, _, body in answers[:2]:
+        assert record_without_timing(json.loads(body)) == _expected(capture)
+
+
+def test_a_slow_body_within_the_gap_is_read_to_its_end(capture):
+    """Small reads into a large piece are offered as they come (a piece is not held
+    until full): a client sending 64 KiB every 50 ms never runs into the 0.5 s gap."""
+    data = capture.read_bytes()[:2 * MiB]       # cut short: the record says so
+    cfg = ServerConfig(read_bytes=4 * MiB, idle_timeout=0.5, read_timeout=20)
+    with Served(_httptools(), cfg) as served, \
+            socket.create_connection((HOST, served.port), timeout=30) as s:
+        s.sendall(f"POST /v1/validate HTTP/1.1\r\nHost: t\r\nContent-Length: {len(data)}"
+                  "\r\n\r\n".encode())
+        for at in range(0, len(data), 64 * 1024):
+            s.sendall(data[at:at + 64 * 1024])
+            time.sleep(0.05)
+        ((status, _, body),) = _answers(s, 1)
+    assert status == 200
+    assert record_without_timing(json.loads(body)) == _expected_bytes(data)
+
+
+def test_an_early_answer_mid_body_closes_once_the_body_is_in(capture):
+    """The parse settles early (the decode budget spent): the answer goes out at once, the
+    rest of the body, read past the parser, is discarded, and the connection closes when
+    the body has arrived, not at the end of the 30 s linger."""
+    data = capture.read_bytes()
+    cfg = ServerConfig(max_seconds=1e-9, inline_bytes=0, pending_bytes=256 * 1024)
+    with Served(_httptools(), cfg) as served, \
+            socket.create_connection((HOST, served.port), timeout=30) as s:
+        s.sendall(f"POST /v1/validate HTTP/1.1\r\nHost: t\r\nContent-Length: {len(data)}"
+                  "\r\n\r\n".encode() + data)
+        sent = time.monotonic()
+        ((status, headers, body),) = _answers(s, 1)
+        s.settimeout(20)
+        rest = b""
+        while part := s.recv(1 << 16):
+            rest += part
+        closed_after = time.monotonic() - sent
+        log = list(served.log)
+    assert status == 200 and headers.get("connection") == "close"
+    assert json.loads(body)["error"]["code"] == "TIME_LIMIT"
+    assert closed_after < 5, closed_after
+    assert log and log[-1]["discarded"] > 0
+    assert log[-1]["bytes"] + log[-1]["discarded"] == len(data)
+
+
+def _expected_bytes(data: bytes) -> dict:
+    import io
+    return record_without_timing(json.loads(json.dumps(verdict.jsonable(
+        verdict.validate(io.BytesIO(data), name="upload")))))

@@ -106,10 +106,10 @@ class ServerConfig:
         Body bytes one upload may have received and not yet parsed; then the server
         waits before reading more from its connection.
     read_bytes:
-        The largest read from the socket while a body streams into its parser (under
-        :func:`~c3dlazy.server.serve`; asyncio's own is 256 KiB): fewer, larger reads
-        leave the parse thread more of the GIL (256 MB: 0.63 of in-process
-        ``PushReader`` at 1 MiB, 0.44 at 256 KiB, ``benchmarks/bench_store.py``).
+        The pieces a ``Content-Length`` body is read into from the socket while it
+        streams into its parser (under :func:`~c3dlazy.server.serve`: each piece filled
+        by successive reads, no copy by the HTTP parser; asyncio's own reads are at
+        most 256 KiB, each a new ``bytes``).
     chunk_frames:
         Frames per decoded chunk (as ``c3dlazy validate --chunk``).
     retry_after:

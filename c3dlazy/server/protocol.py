@@ -17,9 +17,12 @@ task wakes for it and uvicorn copies the piece twice on the way (into its buffer
 it). For a 256 MB upload in 256 KiB pieces that costs the event loop about as much CPU as
 the parse. With httptools, each request's scope offers a :class:`BodyTap` under
 ``extensions["c3dlazy.body_tap"]``; the app attaches its
-:class:`~c3dlazy.server.body.BodyFeeder` and the parser's pieces go straight into it (the
-socket's reading paused while the feeder is full). Detached, the request's body is
-uvicorn's again (``receive()``), as for an app that never attached.
+:class:`~c3dlazy.server.body.BodyFeeder` and the body goes straight into it (the
+socket's reading paused while the feeder is full). The rest of a ``Content-Length``
+body is then read by a :class:`BodyReceiver` into pieces of ``read_bytes``, past the
+HTTP parser (whose own copy of every piece was a third of the loop's work); a chunked
+body comes through the parser's callbacks. Detached, the request's body is uvicorn's
+again (``receive()``), as for an app that never attached.
 
 Imported by :func:`c3dlazy.server.serve` only (it loads uvicorn).
 """
@@ -27,9 +30,12 @@ Imported by :func:`c3dlazy.server.serve` only (it loads uvicorn).
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 from typing import Any
 
+import numpy as np
+from uvicorn.protocols.http.flow_control import HIGH_WATER_LIMIT
 from uvicorn.protocols.http.h11_impl import H11Protocol
 
 from .. import verdict
@@ -53,6 +59,99 @@ def _answer(seconds: float) -> bytes:
             b"connection: close\r\ncontent-length: %d\r\n\r\n" % len(body)) + body
 
 
+def _content_length(scope: dict[str, Any]) -> int | None:
+    """The request's one ``Content-Length`` (None: chunked, absent, several, or odd)."""
+    lengths = [v for k, v in scope.get("headers", ()) if k.lower() == b"content-length"]
+    chunked = any(k.lower() == b"transfer-encoding" for k, _ in scope.get("headers", ()))
+    if chunked or len(lengths) != 1 or not lengths[0].strip().isdigit():
+        return None
+    return int(lengths[0])
+
+
+def _fresh_parser(protocol: Any) -> Any:
+    """A new httptools parser for ``protocol``, as uvicorn makes one per connection."""
+    import httptools
+    parser = httptools.HttpRequestParser(protocol)
+    with contextlib.suppress(AttributeError):     # httptools < 0.6.3
+        parser.set_dangerous_leniencies(lenient_data_after_close=True)
+    return parser
+
+
+class BodyReceiver(asyncio.BufferedProtocol):
+    """The rest of a ``Content-Length`` body read from the socket straight into pieces
+    of ``piece`` bytes, each filled by successive reads and offered as it fills.
+
+    The transport's protocol while it lasts (``transport.set_protocol``): no per-read
+    ``bytes`` object and no copy by the HTTP parser, which never sees these bytes; the
+    reads never go past the body (the buffer offered ends there), and at its end the
+    connection gets a fresh parser and the request its ``on_message_complete``. Without
+    a sink (the tap detached) the bytes go where uvicorn puts them, for ``receive()``.
+    """
+
+    def __init__(self, protocol: Any, tap: BodyTap, left: int, piece: int) -> None:
+        self._protocol = protocol
+        self._tap = tap
+        self.left = left
+        self._piece = max(1, piece)
+        self._buf: memoryview | None = None
+        self._filled = 0
+        self._offered = 0
+
+    def __repr__(self) -> str:
+        return f"<BodyReceiver {self.left} body bytes to come>"
+
+    def get_buffer(self, sizehint: int) -> memoryview:
+        if self._buf is None:
+            self._buf = np.empty(min(self._piece, self.left), np.uint8).data
+            self._filled = self._offered = 0
+        return self._buf[self._filled:]
+
+    def buffer_updated(self, nbytes: int) -> None:
+        assert self._buf is not None
+        self._filled += nbytes
+        self.left -= nbytes
+        piece = self._buf[self._offered:self._filled]
+        self._offered = self._filled
+        if self._filled == len(self._buf):
+            self._buf = None
+        self._deliver(piece)
+        if self.left == 0:
+            self._end()
+
+    def _deliver(self, piece: memoryview) -> None:
+        p, sink = self._protocol, self._tap.sink
+        if sink is not None:
+            if sink.offer(piece):
+                p.flow.pause_reading()
+            return
+        cycle = self._tap._cycle
+        if not cycle.response_complete:
+            cycle.body += piece
+            if len(cycle.body) > HIGH_WATER_LIMIT:
+                p.flow.pause_reading()
+            cycle.message_event.set()
+
+    def _end(self) -> None:
+        p = self._protocol
+        p.body_receiver = None
+        p.transport.set_protocol(p)
+        p.parser = _fresh_parser(p)
+        p.on_message_complete()
+
+    def eof_received(self) -> bool | None:
+        return self._protocol.eof_received()
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self._protocol.body_receiver = None
+        self._protocol.connection_lost(exc)
+
+    def pause_writing(self) -> None:
+        self._protocol.pause_writing()
+
+    def resume_writing(self) -> None:
+        self._protocol.resume_writing()
+
+
 class BodyTap:
     """One request's body, offered by the protocol to a consumer instead of as ASGI
     messages.
@@ -61,12 +160,13 @@ class BodyTap:
     hold``, ``end()``, ``lost()`` and a ``resume`` attribute, all used on the event loop.
     """
 
-    __slots__ = ("_cycle", "_protocol", "sink")
+    __slots__ = ("_cycle", "_protocol", "seen", "sink")
 
     def __init__(self, protocol: Any, cycle: Any) -> None:
         self._protocol = protocol
         self._cycle = cycle
         self.sink: Any = None
+        self.seen = 0           # body bytes the HTTP parser has delivered
 
     def __repr__(self) -> str:
         return f"<BodyTap {'attached' if self.sink is not None else 'idle'}>"
@@ -83,20 +183,22 @@ class BodyTap:
             cycle.waiting_for_100_continue = False
         self.sink = sink
         sink.resume = self.resume
-        size = getattr(sink, "read_bytes", None)
-        if size and isinstance(getattr(p.transport, "max_size", None), int):
-            # asyncio's selector transport reads at most max_size (256 KiB) per call:
-            # an instance attribute where it exists, else (uvloop) nothing changes
-            p.transport.max_size = size
         p.body_tap = self
         early, cycle.body = bytes(cycle.body), bytearray()
         hold = sink.offer(early) if early else False
         if not cycle.more_body:
             sink.end()
-        elif not hold:
-            p.flow.resume_reading()               # uvicorn pauses at 64 KiB buffered
-        else:
+            return True
+        length = _content_length(cycle.scope)
+        if length is not None and length > self.seen and p.body_receiver is None \
+                and p.transport.get_extra_info("sslcontext") is None:
+            p.body_receiver = BodyReceiver(p, self, length - self.seen,
+                                           getattr(sink, "read_bytes", 1 << 20))
+            p.transport.set_protocol(p.body_receiver)
+        if hold:
             p.flow.pause_reading()
+        else:
+            p.flow.resume_reading()               # uvicorn pauses at 64 KiB buffered
         return True
 
     def detach(self) -> None:
@@ -116,15 +218,20 @@ def _tapped(parent: Any) -> Any:
     """``parent`` (an httptools protocol) with the :class:`BodyTap`."""
 
     class TappedProtocol(parent):
-        body_tap: BodyTap | None = None
+        body_tap: BodyTap | None = None            # attached
+        body_receiver: BodyReceiver | None = None  # reading the rest of a body
+        _newest: BodyTap | None = None             # the current request's
 
         def on_headers_complete(self) -> None:
             before = self.cycle
             super().on_headers_complete()
             if self.cycle is not before:
-                self.scope.setdefault("extensions", {})[TAP_KEY] = BodyTap(self, self.cycle)
+                self._newest = BodyTap(self, self.cycle)
+                self.scope.setdefault("extensions", {})[TAP_KEY] = self._newest
 
         def on_body(self, body: bytes) -> None:
+            if self._newest is not None and self._newest._cycle is self.cycle:
+                self._newest.seen += len(body)
             tap = self.body_tap
             if tap is None or tap._cycle is not self.cycle or self.cycle.response_complete:
                 super().on_body(body)
