@@ -219,3 +219,31 @@ def test_thousand_uploads_32_in_flight(service):
           f"peak RSS {watch.peak / MiB:.0f} MB ({watch.samples} samples), "
           f"max loop lag {health['max_loop_lag_ms']:.0f} ms; sample of {len(sample)}: "
           f"{len(sample) - as_file} equal the stream record, {as_file} the file record")
+
+
+def test_declared_oversize_bodies_sent_whole_all_get_their_answer(service):
+    """400 uploads whose ``Content-Length`` is a 1.3 MB file over the limit, 32 in flight,
+    each written whole before its answer is read (as httpx does): all answered 413 (or
+    503). The service, refusing before it reads, lingers over the whole declared body;
+    lingering over only ``--max-upload`` bytes closed with up to 1.3 MB unread, and the
+    reset lost about 1 answer in 100."""
+    body = bytes(range(256)) * (1300 * 1000 // 256) + bytes(MAX_UPLOAD_MB * MiB)
+
+    async def run() -> list:
+        limits = httpx.Limits(max_connections=IN_FLIGHT, max_keepalive_connections=IN_FLIGHT,
+                              keepalive_expiry=KEEPALIVE_S)
+        async with httpx.AsyncClient(base_url=service.url, timeout=60.0, limits=limits) as c:
+            gate = asyncio.Semaphore(IN_FLIGHT)
+
+            async def one() -> object:
+                async with gate:
+                    try:
+                        return (await c.post("/v1/validate", content=body)).status_code
+                    except httpx.HTTPError as exc:
+                        return exc
+            return await asyncio.wait_for(asyncio.gather(*(one() for _ in range(400))), 120)
+
+    answers = asyncio.run(run())
+    lost = [a for a in answers if not isinstance(a, int)]
+    assert lost == [], (len(lost), lost[:3])
+    assert set(answers) <= {413, 503}

@@ -144,20 +144,33 @@ async def _discard_body(receive: Receive, max_bytes: int, seconds: float) -> int
 
 
 def _answer(content: Any, status: int, log: dict[str, Any], cfg: ServerConfig,
-            headers: dict[str, str] | None = None, linger: float | None = None) -> JSONResponse:
+            headers: dict[str, str] | None = None, linger: float | None = None,
+            linger_bytes: int | None = None) -> JSONResponse:
     """``content`` as JSON; an :class:`EarlyAnswer` unless the body was read to its end
     (or the client is gone)."""
     if log.get("complete") or log.get("gone"):
         return JSONResponse(content, status_code=status, headers=headers)
-    return EarlyAnswer(content, status, headers or {}, log, cfg.linger_limit,
+    return EarlyAnswer(content, status, headers or {}, log,
+                       cfg.linger_limit if linger_bytes is None else linger_bytes,
                        cfg.linger_time if linger is None else linger)
 
 
 def _refusal(status: int, code: str, message: str, log: dict[str, Any], cfg: ServerConfig,
-             headers: dict[str, str] | None = None, linger: float | None = None) -> JSONResponse:
+             headers: dict[str, str] | None = None, linger: float | None = None,
+             linger_bytes: int | None = None) -> JSONResponse:
     log["code"] = code
     return _answer({"error": verdict.error_record(code, message)}, status, log, cfg, headers,
-                   linger)
+                   linger, linger_bytes)
+
+
+def _declared_linger(declared: int, cfg: ServerConfig) -> int | None:
+    """Bytes to linger over after a 413 for ``Content-Length`` ``declared``, given before
+    any of the body is read: all of it when within ``max_upload`` plus the linger limit
+    (a body up to twice the limit, by default, gets its answer, as one refused half-way
+    does); lingering over only ``linger_limit`` bytes closed the connection with the rest
+    unread, and the reset lost the answer of a client still sending (2 of 200 uploads of
+    1.3 MB over a 4 MB limit). None: the usual limit."""
+    return declared if declared <= cfg.max_upload + cfg.linger_limit else None
 
 
 def _declared_length(request: Request) -> int | None:
@@ -204,7 +217,8 @@ async def _upload(request: Request, summary: bool) -> Response:
         return _refusal(400, "BAD_CONTENT_LENGTH", "Content-Length is not a number", log, cfg)
     if declared is not None and declared > cfg.max_upload:
         return _refusal(413, "UPLOAD_TOO_LARGE",
-                        f"Content-Length {declared} exceeds {cfg.max_upload} bytes", log, cfg)
+                        f"Content-Length {declared} exceeds {cfg.max_upload} bytes", log, cfg,
+                        linger_bytes=_declared_linger(declared, cfg))
     if svc.in_flight >= cfg.concurrency:
         return _refusal(503, "BUSY", f"{svc.in_flight} uploads in flight", log, cfg,
                         headers={"retry-after": str(cfg.retry_after)})

@@ -32,6 +32,7 @@ from .app import (
     Service,
     _answer,
     _declared_length,
+    _declared_linger,
     _read_body,
     _refusal,
 )
@@ -134,7 +135,8 @@ async def create_capture(request: Request) -> Response:
         return await refuse(400, "BAD_CONTENT_LENGTH", "Content-Length is not a number")
     if declared is not None and declared > cfg.max_upload:
         return await refuse(413, "UPLOAD_TOO_LARGE",
-                            f"Content-Length {declared} exceeds {cfg.max_upload} bytes")
+                            f"Content-Length {declared} exceeds {cfg.max_upload} bytes",
+                            linger_bytes=_declared_linger(declared, cfg))
     if svc.in_flight >= cfg.concurrency:
         return await refuse(503, "BUSY", f"{svc.in_flight} uploads in flight",
                             headers={"retry-after": str(cfg.retry_after)})
