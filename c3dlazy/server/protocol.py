@@ -41,7 +41,7 @@ from uvicorn.protocols.http.h11_impl import H11Protocol
 from .. import verdict
 from .body import TAP_KEY
 
-__all__ = ["BodyTap", "header_deadline_protocol"]
+__all__ = ["BodyReceiver", "BodyTap", "header_deadline_protocol"]
 
 
 def _base() -> type[asyncio.Protocol]:
@@ -101,12 +101,15 @@ class BodyReceiver(asyncio.BufferedProtocol):
         return f"<BodyReceiver {self.left} body bytes to come>"
 
     def get_buffer(self, sizehint: int) -> memoryview:
+        """The unfilled rest of the current piece (a new one of at most the body's rest)."""
         if self._buf is None:
             self._buf = np.empty(min(self._piece, self.left), np.uint8).data
             self._filled = self._offered = 0
         return self._buf[self._filled:]
 
     def buffer_updated(self, nbytes: int) -> None:
+        """``nbytes`` more of the body arrived: offer them; at the body's end, hand the
+        connection back."""
         assert self._buf is not None
         self._filled += nbytes
         self.left -= nbytes
@@ -139,16 +142,20 @@ class BodyReceiver(asyncio.BufferedProtocol):
         p.on_message_complete()
 
     def eof_received(self) -> bool | None:
+        """The client half-closed mid-body: as uvicorn's protocol does."""
         return self._protocol.eof_received()
 
     def connection_lost(self, exc: Exception | None) -> None:
+        """The connection is gone mid-body: uvicorn's protocol (and the tap) learn it."""
         self._protocol.body_receiver = None
         self._protocol.connection_lost(exc)
 
     def pause_writing(self) -> None:
+        """Flow control of the answer: uvicorn's protocol keeps it."""
         self._protocol.pause_writing()
 
     def resume_writing(self) -> None:
+        """Flow control of the answer: uvicorn's protocol keeps it."""
         self._protocol.resume_writing()
 
 
