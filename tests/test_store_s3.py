@@ -147,6 +147,55 @@ def open_bytes(tmp_path, data: bytes):
     return open(path, "rb")
 
 
+def _conflict(method: str) -> OSError:
+    """What s3fs raises for S3's 409 ``ConditionalRequestConflict`` on ``method``."""
+    from botocore.exceptions import ClientError
+    from s3fs.errors import translate_boto_error
+    return translate_boto_error(ClientError(
+        {"Error": {"Code": "ConditionalRequestConflict",
+                   "Message": "A conflicting conditional operation is currently in progress "
+                              "against this resource. Try again."},
+         "ResponseMetadata": {"HTTPStatusCode": 409}}, method))
+
+
+@pytest.mark.parametrize("size", ["one PUT", "multipart"])
+def test_a_conditional_write_answered_409_is_tried_again(s3, tmp_path, monkeypatch, size):
+    """S3 answers 409 to a conditional write while another one of the same key is in
+    progress ("try again"): the write is sent again (here after two 409s) and the object
+    stored once; a conflict that never ends is an error, nothing stored."""
+    import c3dlazy.store.fsobjects as fsobjects
+    monkeypatch.setattr(fsobjects, "CONFLICT_PAUSE_S", 0.001)
+    options, fs, url = s3
+    labels = [f"M{i}" for i in range(8)]
+    frames = 150_000 if size == "multipart" else 500            # ~19 MB: 4 parts
+    data = make_capture(labels, frames=frames, seed=40)
+    final = "complete_multipart_upload" if size == "multipart" else "put_object"
+    objects = FsspecObjects(url, options, spool=tmp_path / "spool", part_bytes=MIN_PART_BYTES)
+    real = objects.fs.call_s3
+    refusals = {"left": 2, "seen": 0}
+
+    def call_s3(method, *args, **kwargs):
+        if method == final and refusals["left"]:
+            refusals["left"] -= 1
+            refusals["seen"] += 1
+            raise _conflict(method)
+        return real(method, *args, **kwargs)
+
+    monkeypatch.setattr(objects.fs, "call_s3", call_s3)
+    with Store(url, str(tmp_path / "i.sqlite3"), objects=objects) as store:
+        put = store.put(data)
+        assert put.created and refusals["seen"] == 2
+        assert hashlib.sha256(fs.cat_file(key_path(url, put.id))).hexdigest() == put.id[7:]
+        assert store.check().clean
+
+        refusals["left"] = fsobjects.CONFLICT_TRIES        # never ends
+        other = make_capture(labels, frames=frames, seed=41)
+        with pytest.raises(OSError):
+            store.put(other)
+        assert [c["id"] for c in store.find().captures] == [put.id]
+        assert store.check().clean
+
+
 @pytest.mark.parametrize("size", ["one PUT", "multipart"])
 def test_the_conditional_put_makes_a_concurrent_duplicate_harmless(s3, tmp_path, size):
     """Two writers that hold no common lock place the same key, both uploads in flight at

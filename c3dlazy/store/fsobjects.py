@@ -12,7 +12,8 @@ store does in its directory. Object storage has no rename, so the write protocol
    ``PutObject`` up to ``part_bytes``, else a multipart upload of ``part_bytes`` parts
    read from the spool one at a time, completed at the end (the object appears whole at
    the completion, or not at all). A key already there is not written again: the store
-   answers 412, the call False;
+   answers 412, the call False. A 409 ``ConditionalRequestConflict`` (another
+   conditional write of the key in progress) is tried again, a few times, with a pause;
 3. the :class:`~c3dlazy.store.Store` commits the row.
 
 A crash before (3) leaves at most a whole object without a row (the start-up sweep and
@@ -31,8 +32,11 @@ object appears whole at the end); a leftover of another size at the key is repla
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import random
 import tempfile
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -48,6 +52,20 @@ if TYPE_CHECKING:
     from ..file import C3DFile
 
 __all__ = ["MIN_PART_BYTES", "PART_BYTES", "FsspecObjects", "default_spool"]
+
+#: attempts of a conditional write S3 answers 409 ``ConditionalRequestConflict``
+CONFLICT_TRIES = 6
+#: the first pause between them (doubling, with jitter)
+CONFLICT_PAUSE_S = 0.05
+
+
+def _is_conflict(exc: OSError) -> bool:
+    """Whether ``exc`` (s3fs's translation of a ``ClientError``) is S3's 409."""
+    response = getattr(exc.__cause__, "response", None) or {}
+    code = response.get("Error", {}).get("Code")
+    status = response.get("ResponseMetadata", {}).get("HTTPStatusCode")
+    return code in ("ConditionalRequestConflict", "409") or status == 409 \
+        or exc.errno == errno.EBUSY
 
 MiB = 1 << 20
 #: bytes of a single ``PutObject``, and of each part of a multipart upload
@@ -151,13 +169,27 @@ class FsspecObjects(ObjectStore):
         cond = {"IfNoneMatch": "*"} if self.conditional else {}
         try:
             if staged.size <= self.part_bytes:
-                self.fs.call_s3("put_object", Bucket=bucket, Key=name,
-                                Body=staged.path.read_bytes(), **cond)
+                self._until_no_conflict("put_object", Bucket=bucket, Key=name,
+                                        Body=staged.path.read_bytes(), **cond)
             else:
                 self._multipart(bucket, name, staged.path, cond)
         except FileExistsError:         # 412: the key is there; nothing was written
             return False
         return True
+
+    def _until_no_conflict(self, method: str, **kwargs: Any) -> Any:
+        """``call_s3(method, ...)``, again while S3 answers 409
+        ``ConditionalRequestConflict`` (a conditional write of the same key by another
+        writer is in progress: "try again"), at most ``CONFLICT_TRIES`` times with a
+        growing pause; the retry then finds the key (412) or writes it."""
+        for attempt in range(CONFLICT_TRIES):
+            try:
+                return self.fs.call_s3(method, **kwargs)
+            except OSError as exc:
+                if not _is_conflict(exc) or attempt == CONFLICT_TRIES - 1:
+                    raise
+                time.sleep(CONFLICT_PAUSE_S * (2 ** attempt) * (0.5 + random.random()))
+        raise AssertionError("unreachable")
 
     def _multipart(self, bucket: str, name: str, path: Path, cond: dict[str, str]) -> None:
         """One multipart upload of ``path`` to ``name``, parts read one at a time; aborted
@@ -173,8 +205,8 @@ class FsspecObjects(ObjectStore):
                              PartNumber=n, Body=chunk)
                     parts.append({"PartNumber": n, "ETag": r["ETag"]})
                     crash_point("during_upload")
-            call("complete_multipart_upload", Bucket=bucket, Key=name, UploadId=upload,
-                 MultipartUpload={"Parts": parts}, **cond)
+            self._until_no_conflict("complete_multipart_upload", Bucket=bucket, Key=name,
+                                    UploadId=upload, MultipartUpload={"Parts": parts}, **cond)
         except BaseException:
             with contextlib.suppress(Exception):
                 call("abort_multipart_upload", Bucket=bucket, Key=name, UploadId=upload)
