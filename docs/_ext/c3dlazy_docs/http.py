@@ -69,12 +69,16 @@ def openapi(app: Any, table: list[tuple[str, str, Any]]) -> dict[str, Any]:
     """The app's own OpenAPI document if it serves one, else the one its docstrings give."""
     served = [p for m, p, _ in table if m == "GET" and p in OPENAPI_PATHS]
     if served:
-        from starlette.testclient import TestClient
+        import anyio
+        import httpx
 
-        with TestClient(app) as client:
-            answer = client.get(served[0])
-            answer.raise_for_status()
-            return dict(answer.json())
+        async def fetch() -> dict[str, Any]:
+            transport = httpx.ASGITransport(app=app)
+            async with httpx.AsyncClient(transport=transport, base_url="http://docs") as c:
+                answer = await c.get(served[0])
+                answer.raise_for_status()
+                return dict(answer.json())
+        return anyio.run(fetch)
     from starlette.schemas import SchemaGenerator
 
     gen = SchemaGenerator({"openapi": "3.0.0", "info": {"title": "c3dlazy", "version": "0"}})
