@@ -35,7 +35,6 @@ import json
 from typing import Any
 
 import numpy as np
-from uvicorn.protocols.http.flow_control import HIGH_WATER_LIMIT
 from uvicorn.protocols.http.h11_impl import H11Protocol
 
 from .. import verdict
@@ -84,8 +83,9 @@ class BodyReceiver(asyncio.BufferedProtocol):
     The transport's protocol while it lasts (``transport.set_protocol``): no per-read
     ``bytes`` object and no copy by the HTTP parser, which never sees these bytes; the
     reads never go past the body (the buffer offered ends there), and at its end the
-    connection gets a fresh parser and the request its ``on_message_complete``. Without
-    a sink (the tap detached) the bytes go where uvicorn puts them, for ``receive()``.
+    connection gets a fresh parser and the request its ``on_message_complete``. Each
+    piece goes through the protocol's ``on_body``, as the parser's pieces do: to the tap's
+    sink, or (the tap detached) where uvicorn puts them, for ``receive()``.
     """
 
     def __init__(self, protocol: Any, tap: BodyTap, left: int, piece: int) -> None:
@@ -117,22 +117,11 @@ class BodyReceiver(asyncio.BufferedProtocol):
         self._offered = self._filled
         if self._filled == len(self._buf):
             self._buf = None
-        self._deliver(piece)
+        # as if the HTTP parser had handed it over: to the tap's sink while attached,
+        # else into uvicorn's buffer for receive()
+        self._protocol.on_body(piece)
         if self.left == 0:
             self._end()
-
-    def _deliver(self, piece: memoryview) -> None:
-        p, sink = self._protocol, self._tap.sink
-        if sink is not None:
-            if sink.offer(piece):
-                p.flow.pause_reading()
-            return
-        cycle = self._tap._cycle
-        if not cycle.response_complete:
-            cycle.body += piece
-            if len(cycle.body) > HIGH_WATER_LIMIT:
-                p.flow.pause_reading()
-            cycle.message_event.set()
 
     def _end(self) -> None:
         p = self._protocol

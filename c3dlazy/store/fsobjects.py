@@ -182,14 +182,14 @@ class FsspecObjects(ObjectStore):
         ``ConditionalRequestConflict`` (a conditional write of the same key by another
         writer is in progress: "try again"), at most ``CONFLICT_TRIES`` times with a
         growing pause; the retry then finds the key (412) or writes it."""
-        for attempt in range(CONFLICT_TRIES):
+        for attempt in range(CONFLICT_TRIES - 1):
             try:
                 return self.fs.call_s3(method, **kwargs)
             except OSError as exc:
-                if not _is_conflict(exc) or attempt == CONFLICT_TRIES - 1:
+                if not _is_conflict(exc):
                     raise
-                time.sleep(CONFLICT_PAUSE_S * (2 ** attempt) * (0.5 + random.random()))
-        raise AssertionError("unreachable")
+            time.sleep(CONFLICT_PAUSE_S * (2 ** attempt) * (0.5 + random.random()))
+        return self.fs.call_s3(method, **kwargs)
 
     def _multipart(self, bucket: str, name: str, path: Path, cond: dict[str, str]) -> None:
         """One multipart upload of ``path`` to ``name``, parts read one at a time; aborted
